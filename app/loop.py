@@ -32,6 +32,7 @@ from app.config import Config
 from core.command import Command, CommandState, apply_command, command_for_gesture
 from core.costmap import ClosestObstacle, RollingCostmap
 from core.emg import StiffnessEstimator, StiffnessParams
+from core.escape import MapHistory, SideChoice
 from core.mpc import MpcTracker, SolveStatus, error_state
 from core.ntbug import NTBug, NTBugParams, Observation, Pattern
 from core.reference import ReferenceGenerator
@@ -158,6 +159,7 @@ class TickRecord:
     theta_cmd_rad: float  # theta_mode, nan while stopped
     theta_plan_rad: float  # NT-Bug output, nan while stopped
     pattern: Pattern
+    escape: SideChoice | None  # the encounter's escape side and why (None in pattern 0)
     closest_obstacle_m: float
     obstacle_bearing_rad: float
     line_offset_m: float
@@ -222,6 +224,7 @@ class ControlLoop:
         self._inbox: queue.SimpleQueue[Action] = queue.SimpleQueue()
         self.stiffness = StiffnessEstimator(config.stiffness)
         self.costmap = RollingCostmap(config.costmap)
+        self._maps = MapHistory()  # map snapshots: is an obstacle moving (core.escape)
         self.planner = NTBug(config.planner)
         self.reference = ReferenceGenerator(config.loop.period_s)
         self.mpc = MpcTracker(config.mpc)
@@ -286,6 +289,7 @@ class ControlLoop:
                 events.append(f"gesture source {action.mode.value}{who}")
             elif isinstance(action, ResetPose):
                 self.costmap.clear()
+                self._maps.clear()
                 self.command_state = CommandState()
                 self.planner.reset()
                 self._ref_pose = None
@@ -357,6 +361,8 @@ class ControlLoop:
         scan = self.scans.read_scan(now_s)
         if scan is not None and self._have_pose:
             self.costmap.update(scan, pose)
+            if self._maps.due(now_s):
+                self._maps.push(now_s, self.costmap.lethal_points_m())
         if scan is not None:
             # A scan that spans less of a revolution than the lidar's usual one (a dropped half
             # revolution) leaves a blind sector: like a blind scan, it does not keep lidar fresh.
@@ -386,8 +392,18 @@ class ControlLoop:
                 theta_mode_rad=line.theta_mode_rad,
                 line_offset_m=d,
                 progress_m=progress,
+                position_xy_m=(pose.x_m, pose.y_m),
+                map_view=lambda age_s: self._maps.view(
+                    now_s, self.costmap.lethal_points_m(), age_s=age_s
+                ),
             )
+            side_before, boxed_before = self.planner.side, self.planner.boxed_in
             theta = self.planner.step(obs)
+            side = self.planner.side
+            if side is not None and side is not side_before:
+                events.append(side.describe())
+            if self.planner.boxed_in and not boxed_before:
+                events.append("boxed in: both escape sides lead back, stopped until a new command")
             v_linear = st.v_linear_mps
             theta_cmd = line.theta_mode_rad
         else:
@@ -395,6 +411,8 @@ class ControlLoop:
             theta = theta_cmd = math.nan
             v_linear = 0.0
 
+        if self.planner.boxed_in and line is not None:
+            stale |= StopReason.BOXED_IN
         held = self.estopped or stale is not StopReason.NONE
         at_rest = line is None and self._ref_velocity == (0.0, 0.0)
         if held or at_rest:
@@ -456,6 +474,7 @@ class ControlLoop:
             theta_cmd_rad=theta_cmd,
             theta_plan_rad=theta,
             pattern=self.planner.pattern,
+            escape=self.planner.side,
             closest_obstacle_m=closest.distance_m,
             obstacle_bearing_rad=closest.bearing_rad,
             line_offset_m=d,

@@ -47,6 +47,7 @@ from app.recording.reader import Recording
 from core.angles import angle_diff, wrap
 from core.costmap import RollingCostmap
 from core.emg import StiffnessEstimator
+from core.escape import MapView
 from core.ntbug import NTBug, Observation, Pattern, Planner, Variant
 from core.types import Pose2D
 from hardware.logs import LogFormatError, LoggedScan, read_breezyslam, read_carmen
@@ -292,6 +293,8 @@ def analyse_scans(
             theta_mode_rad=theta_mode,
             line_offset_m=-s_m * dx + c_m * dy,
             progress_m=c_m * dx + s_m * dy,
+            position_xy_m=(pose.x_m, pose.y_m),
+            map_view=lambda _age_s: MapView(costmap.lethal_points_m()),
         )
         planner.step(obs)
         pattern_ticks[planner.pattern] += 1

@@ -78,9 +78,7 @@ def scenario_config(
         planner=planner or p.planner,
         variant=variant or p.variant,
         safe_distance_m=o.safe_distance_m if o.safe_distance_m is not None else p.safe_distance_m,
-        escape_angle_rad=(
-            o.escape_angle_rad if o.escape_angle_rad is not None else p.escape_angle_rad
-        ),
+        escape_side=o.escape_side if o.escape_side is not None else p.escape_side,
         line_tolerance_m=(
             o.line_tolerance_m if o.line_tolerance_m is not None else p.line_tolerance_m
         ),

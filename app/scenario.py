@@ -15,7 +15,7 @@ range_m = 8.0                    # also resolution_deg, fov_deg, mount_xy_m, mou
                                  # noise_std_m, rate_hz
 [planner]                        # optional overrides of core.ntbug.NTBugParams
 safe_distance_m = 0.55           # l_safe
-escape_angle_rad = 1.5707963     # theta_esc, +pi/2 or -pi/2
+escape_side = "auto"             # left | right | auto (core.escape.EscapeSide)
 line_tolerance_m = 0.002         # d_sigma
 [[obstacles]]                    # zero or more
 polygon_m = [[1.5, -0.8], [1.7, -0.8], [1.7, 0.6], [1.5, 0.6]]   # simple polygon, >= 3 vertices
@@ -34,20 +34,24 @@ Built-in scenarios live in static/scenarios/ and load by name.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from app.errors import UserError
+from core.escape import EscapeSide
 from core.ntbug import NTBugParams
 from core.types import Gesture, Pose2D
 from hardware.sim.lidar import LidarParams
 from hardware.sim.sources import ScriptedEvent
 from hardware.sim.world import Obstacle, World, points_in_polygon, polygon_defect
+
+_E = TypeVar("_E", bound=enum.Enum)
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "static" / "scenarios"
 
@@ -79,7 +83,7 @@ class PlannerOverrides:
     the same ranges as `core.ntbug.NTBugParams`."""
 
     safe_distance_m: float | None = None
-    escape_angle_rad: float | None = None
+    escape_side: EscapeSide | None = None
     line_tolerance_m: float | None = None
 
     def __post_init__(self) -> None:
@@ -221,6 +225,16 @@ class _Parser:
             raise self.fail(key, f"expected a string, got {_show(value)}")
         return value
 
+    def choice(self, value: Any, key: str, kind: type[_E]) -> _E:
+        """An enum member by its value."""
+        names = ", ".join(repr(m.value) for m in kind)
+        if not isinstance(value, str):
+            raise self.fail(key, f"expected one of {names}, got {_show(value)}")
+        try:
+            return kind(value)
+        except ValueError:
+            raise self.fail(key, f"expected one of {names}, got {value!r}") from None
+
     def xy(self, value: Any, key: str) -> tuple[float, float]:
         if not isinstance(value, list) or len(value) != 2:
             raise self.fail(key, f"expected an array of 2 numbers [x, y], got {_show(value)}")
@@ -302,7 +316,12 @@ def scenario_from_dict(data: dict[str, Any], source: str) -> Scenario:
 
     planner_table = p.table(data.get("planner", {}), "planner")
     p.keys(planner_table, "planner", allowed=_PLANNER_KEYS, required=())
-    planner_kwargs = {k: p.number(v, f"planner.{k}") for k, v in planner_table.items()}
+    planner_kwargs: dict[str, Any] = {}
+    for key, value in planner_table.items():
+        where = f"planner.{key}"
+        planner_kwargs[key] = (
+            p.choice(value, where, EscapeSide) if key == "escape_side" else p.number(value, where)
+        )
     planner: PlannerOverrides = p.build(PlannerOverrides, planner_kwargs, "planner")
 
     obstacles = tuple(

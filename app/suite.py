@@ -60,6 +60,7 @@ TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("collided", "collided"),
     ("min_clearance_m", "min clearance (m)"),
     ("path_length_m", "path (m)"),
+    ("avoidance_path_m", "avoidance path (m)"),
     ("progress_m", "progress (m)"),
     ("tracking_error_max_m", "track err max (m)"),
     ("tracking_error_rms_m", "track err rms (m)"),

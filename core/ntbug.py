@@ -2,8 +2,8 @@
 
 Both are pure state machines: `step(state, obs, params) -> (theta_rad, new_state)`. They see the
 closest obstacle (distance l and the bearing theta_obs of the vector from the obstacle to the
-robot), the command direction theta_mode, and the robot's signed offset d from the command line
-and progress along it.
+robot), the command direction theta_mode, the robot's signed offset d from the command line and
+progress along it, and (for the automatic escape side) the costmap's lethal cells.
 
 Two variants (NOTES-paper.md, "NT-Bug"):
 
@@ -11,6 +11,8 @@ Two variants (NOTES-paper.md, "NT-Bug"):
   point forces: angles are compared through wrapped differences, "theta_obs = theta_mode" means
   |wrap(theta_obs - theta_mode)| < angle_tolerance_rad, "d < d_sigma" reads |d| < d_sigma, and
   with no obstacle in the map (l = inf, theta_obs undefined) every theta_obs test is "way free".
+  theta_esc is fixed for the run: `escape_side` left (-pi/2) or right (+pi/2); AUTO means the
+  paper's +pi/2.
 * `Variant.ROBUST` (default) adds named guards, each a parameter of `NTBugParams`:
   - approach guard (`approach_margin_rad`): pattern 0 -> 1 only when moving along theta_mode closes
     in on the obstacle, |wrap(theta_obs - theta_mode)| > pi/2 + margin. Without it NT-Bug1, which
@@ -20,35 +22,62 @@ Two variants (NOTES-paper.md, "NT-Bug"):
     farther than departure_m from it since the hit (the hit point lies on the line).
   - progress guard (`min_progress_m`): ... and only ahead of the hit point by min_progress_m along
     theta_mode (as Bug2's m-line).
-  - crossing guard: a return is |d| < d_sigma OR a sign change of d between ticks (one control step
-    at 0.15 m/s moves 7.5 mm, more than d_sigma = 2 mm). The same crossing test is applied to
-    wrap(theta_obs - theta_mode) for the pattern 1 -> 2 test.
+  - return band (`return_band_m`): a return is |d| < return_band_m OR a sign change of d between
+    ticks (one control step at 0.15 m/s moves 7.5 mm, more than d_sigma = 2 mm). The band lets
+    the robot arrive on the line without shooting across it; the line hold below closes the
+    rest. The crossing test is also applied to wrap(theta_obs - theta_mode) for pattern 1 -> 2.
+  - line hold (`line_gain_per_m`, `line_max_rad`): on the line (patterns 0 and 3) the direction
+    is theta_mode - clip(atan(k d), +-line_max_rad), so an offset left by a return or a turn of
+    the command decays (about exponentially, time constant 1 / (v k)) instead of persisting; with
+    d exactly 0 the direction is theta_mode. Pattern 2 heads for the line with the same law,
+    unclipped (up to pi/2), so it slows its approach near the line instead of crossing it.
   - hysteresis (`exit_margin_m`, `angle_hysteresis_rad`): pattern 3 -> 0 needs l > l_safe + margin;
     the "> pi/2" tests need pi/2 + angle_hysteresis_rad.
   - blocking distance: the pattern 2 -> 1 and 3 -> 1 tests ("blocked by another obstacle") count
     only an obstacle closer than l_safe; the printed tests look at theta_obs alone, so an obstacle
     metres away that happens to be the closest one (e.g. the far arm of a cup when the robot crosses
     its mouth) would send the robot back to following an outline it is nowhere near.
-  - toward-line side: pattern 2 moves at theta_mode +- pi/2 toward the command line (the side
-    given by the sign of d), where the printed theta_mode + theta_esc points away from the line
-    whenever the robot has ended up on the theta_esc side of it.
+  - toward-line side: pattern 2 moves toward the command line (the side given by the sign of d),
+    where the printed theta_mode + theta_esc points away from the line whenever the robot has
+    ended up on the theta_esc side of it.
   - radial correction (`radial_gain_rad_per_m`, `radial_max_rad`): in pattern 1 the tangent
     theta_obs + theta_esc is turned toward the obstacle when l > l_safe and away from it when
     l < l_safe, by clip(gain (l - l_safe), +-max). A pure tangent drifts outward around convex
     corners (the circle's tangent leaves the circle); this keeps l near l_safe.
-
-theta_esc is fixed for a run (`escape_angle_rad`, +pi/2 or -pi/2).
+  - escape side per encounter (`escape_side`, default AUTO): an encounter starts when pattern 1
+    is entered from pattern 0 and ends back in pattern 0; AUTO chooses its side once, at the
+    start, from the map (`core.escape`: the shorter estimated detour, `side_tie_m`,
+    `side_grid_m`; behind an obstacle that moves across the command, `side_motion_window_s`,
+    `side_motion_min_m`), and keeps it to the end (no chatter between sides).
+  - traps (`trap_turn_margin_rad`, `trap_leave_m`, `trap_revisit_m`): an encounter whose
+    direction has turned through more than a full turn (2 pi + margin) since it started, or
+    that comes back within trap_revisit_m of where it started after a path of trap_leave_m
+    (the outline closes on itself without meeting the line ahead), is a trap: the planner
+    switches side once, from where it is. A second trap in the same encounter means the robot
+    is boxed in: the planner stops (`NTBugState.boxed_in`, the loop commands zero and says so)
+    until a new command.
 """
 
 from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from core.angles import angle_diff, wrap
+from core.escape import (
+    DEFAULT_SIDE,
+    EscapeSide,
+    MapView,
+    SideChoice,
+    SideReason,
+    choose_side,
+    estimate_sides,
+)
 
 HALF_PI = math.pi / 2.0
+TWO_PI = 2.0 * math.pi
 
 
 class Pattern(enum.IntEnum):
@@ -89,7 +118,7 @@ class NTBugParams:
     planner: Planner = Planner.NTBUG2
     variant: Variant = Variant.ROBUST
     safe_distance_m: float = 0.55
-    escape_angle_rad: float = HALF_PI
+    escape_side: EscapeSide = EscapeSide.AUTO
     line_tolerance_m: float = 0.002
     angle_tolerance_rad: float = 0.05
     approach_margin_rad: float = 0.05
@@ -99,20 +128,36 @@ class NTBugParams:
     angle_hysteresis_rad: float = 0.1
     radial_gain_rad_per_m: float = 3.0
     radial_max_rad: float = 0.4
+    return_band_m: float = 0.03
+    line_gain_per_m: float = 20.0
+    line_max_rad: float = 0.6
+    side_tie_m: float = 0.1
+    side_grid_m: float = 0.05
+    side_motion_window_s: float = 1.0
+    side_motion_min_m: float = 0.05
+    trap_turn_margin_rad: float = math.pi / 4.0
+    trap_leave_m: float = 1.0
+    trap_revisit_m: float = 0.25
 
     def __post_init__(self) -> None:
         if not isinstance(self.planner, Planner):
             raise ValueError(f"planner: expected one of ntbug1, ntbug2, got {self.planner!r}")
         if not isinstance(self.variant, Variant):
             raise ValueError(f"variant: expected one of literal, robust, got {self.variant!r}")
-        if not (math.isclose(abs(self.escape_angle_rad), HALF_PI, abs_tol=1e-6)):
+        if not isinstance(self.escape_side, EscapeSide):
             raise ValueError(
-                f"escape_angle_rad: expected +pi/2 or -pi/2, got {self.escape_angle_rad}"
+                f"escape_side: expected one of left, right, auto, got {self.escape_side!r}"
             )
         _positive = {
             "safe_distance_m": (self.safe_distance_m, 0.05, 5.0),
             "line_tolerance_m": (self.line_tolerance_m, 1e-5, 0.5),
             "angle_tolerance_rad": (self.angle_tolerance_rad, 1e-4, 0.5),
+            "return_band_m": (self.return_band_m, 1e-4, 0.5),
+            "side_grid_m": (self.side_grid_m, 0.005, 0.5),
+            "side_motion_window_s": (self.side_motion_window_s, 0.1, 10.0),
+            "side_motion_min_m": (self.side_motion_min_m, 0.005, 5.0),
+            "trap_leave_m": (self.trap_leave_m, 0.05, 100.0),
+            "trap_revisit_m": (self.trap_revisit_m, 0.01, 10.0),
         }
         for name, (value, lo, hi) in _positive.items():
             if not (lo <= value <= hi):
@@ -125,14 +170,19 @@ class NTBugParams:
             "angle_hysteresis_rad": (self.angle_hysteresis_rad, 0.5),
             "radial_gain_rad_per_m": (self.radial_gain_rad_per_m, 100.0),
             "radial_max_rad": (self.radial_max_rad, 1.0),
+            "line_gain_per_m": (self.line_gain_per_m, 1000.0),
+            "line_max_rad": (self.line_max_rad, HALF_PI),
+            "side_tie_m": (self.side_tie_m, 10.0),
+            "trap_turn_margin_rad": (self.trap_turn_margin_rad, TWO_PI),
         }
         for name, (value, hi) in _nonneg.items():
             if not (0.0 <= value <= hi):
                 raise ValueError(f"{name}: expected 0 .. {hi}, got {value}")
-
-    @property
-    def escape_sign(self) -> float:
-        return 1.0 if self.escape_angle_rad > 0 else -1.0
+        if self.trap_revisit_m >= self.trap_leave_m:
+            raise ValueError(
+                f"trap_revisit_m: expected less than trap_leave_m = {self.trap_leave_m}, "
+                f"got {self.trap_revisit_m}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,6 +192,9 @@ class Observation:
     distance_m: l, +inf with no obstacle in the map; bearing_rad: theta_obs (from the obstacle
     to the robot, global frame), nan with no obstacle; theta_mode_rad: the command direction;
     line_offset_m: signed d; progress_m: displacement along theta_mode since the line's anchor.
+    position_xy_m: the robot's centre (world), for the escape-side estimate; map_view: returns
+    the map's lethal cells now and a snapshot side_motion_window_s old (`core.escape.MapView`),
+    called with that age only when an AUTO encounter starts (None: no map, the paper's side).
     """
 
     distance_m: float
@@ -149,6 +202,8 @@ class Observation:
     theta_mode_rad: float
     line_offset_m: float
     progress_m: float
+    position_xy_m: tuple[float, float] = (math.nan, math.nan)
+    map_view: Callable[[float], MapView] | None = None
 
     @property
     def has_obstacle(self) -> bool:
@@ -157,12 +212,29 @@ class Observation:
 
 @dataclass(frozen=True, slots=True)
 class NTBugState:
+    """The planner's memory. An encounter runs from pattern 1 entered from 0 back to 0.
+
+    side: the encounter's escape side (None outside an encounter); turn_rad: how far the planned
+    direction has turned since the encounter started (or since its side switch); anchor_*: where
+    that was, in line coordinates (progress, d); travelled_m: the path length since then;
+    prev_progress_m: the last tick's progress (with prev_offset_m, the last position); boxed_in:
+    both sides were traps, the robot must stop.
+    """
+
     pattern: Pattern = Pattern.COMPLIANT
     hit_progress_m: float = 0.0
     departed: bool = False
     prev_offset_m: float = math.nan
     prev_mode_diff_rad: float = math.nan
     switches: int = 0
+    side: SideChoice | None = None
+    prev_theta_rad: float = math.nan
+    turn_rad: float = 0.0
+    anchor_progress_m: float = 0.0
+    anchor_offset_m: float = 0.0
+    travelled_m: float = 0.0
+    prev_progress_m: float = math.nan
+    boxed_in: bool = False
 
 
 def _free(obs: Observation) -> bool:
@@ -185,10 +257,10 @@ def _blocks_command(obs: Observation, p: NTBugParams, margin_rad: float) -> bool
 
 def _on_line(obs: Observation, state: NTBugState, p: NTBugParams) -> bool:
     """The return test. Literal: |d| < d_sigma. Robust: departed, ahead of the hit point, and
-    |d| < d_sigma or d changed sign since the previous tick."""
-    near = abs(obs.line_offset_m) < p.line_tolerance_m
+    |d| < return_band_m or d changed sign since the previous tick."""
     if p.variant is Variant.LITERAL:
-        return near
+        return abs(obs.line_offset_m) < p.line_tolerance_m
+    near = abs(obs.line_offset_m) < p.return_band_m
     crossed = math.isfinite(state.prev_offset_m) and (
         (state.prev_offset_m > 0.0) != (obs.line_offset_m > 0.0)
     )
@@ -214,21 +286,80 @@ def _obstacle_behind(obs: Observation, state: NTBugState, p: NTBugParams) -> boo
     )
 
 
+def _fixed_side(p: NTBugParams) -> SideChoice:
+    side = DEFAULT_SIDE if p.escape_side is EscapeSide.AUTO else p.escape_side
+    return SideChoice(side, SideReason.FIXED)
+
+
+def _encounter_side(obs: Observation, p: NTBugParams) -> SideChoice:
+    """The side of a new encounter: fixed, or AUTO's estimate from the map (robust only)."""
+    if p.escape_side is not EscapeSide.AUTO or p.variant is Variant.LITERAL:
+        return _fixed_side(p)
+    view = obs.map_view(p.side_motion_window_s) if obs.map_view is not None else None
+    x, y = obs.position_xy_m
+    if (
+        view is None
+        or view.points_xy_m.shape[0] == 0
+        or not (math.isfinite(x) and math.isfinite(y))
+    ):
+        return choose_side(None, tie_m=p.side_tie_m)
+    closest = (
+        x - obs.distance_m * math.cos(obs.bearing_rad),
+        y - obs.distance_m * math.sin(obs.bearing_rad),
+    )
+    estimate = estimate_sides(
+        view,
+        robot_xy_m=(x, y),
+        closest_xy_m=closest,
+        theta_mode_rad=obs.theta_mode_rad,
+        line_offset_m=obs.line_offset_m,
+        safe_distance_m=p.safe_distance_m,
+        grid_m=p.side_grid_m,
+        min_shift_m=p.side_motion_min_m,
+    )
+    return choose_side(estimate, tie_m=p.side_tie_m)
+
+
+def _escape_sign(state: NTBugState, p: NTBugParams) -> float:
+    side = state.side if state.side is not None else _fixed_side(p)
+    return side.escape_sign
+
+
 def _enter(state: NTBugState, pattern: Pattern, obs: Observation, p: NTBugParams) -> NTBugState:
     if pattern is state.pattern:
         return state
+    if pattern is Pattern.COMPLIANT:
+        # The encounter is over: forget its side and its trap bookkeeping.
+        return replace(
+            state,
+            pattern=pattern,
+            switches=state.switches + 1,
+            side=None,
+            turn_rad=0.0,
+            travelled_m=0.0,
+        )
     if pattern is Pattern.FOLLOW_OUTLINE and state.pattern in (
         Pattern.COMPLIANT,
         Pattern.ALONG_COMMAND,
     ):
         # A new hit point: the return must happen ahead of it, after leaving the line.
-        return replace(
+        new = replace(
             state,
             pattern=pattern,
             hit_progress_m=obs.progress_m,
             departed=abs(obs.line_offset_m) > p.departure_m,
             switches=state.switches + 1,
         )
+        if state.pattern is Pattern.COMPLIANT:
+            new = replace(
+                new,
+                side=_encounter_side(obs, p),
+                turn_rad=0.0,
+                anchor_progress_m=obs.progress_m,
+                anchor_offset_m=obs.line_offset_m,
+                travelled_m=0.0,
+            )
+        return new
     return replace(state, pattern=pattern, switches=state.switches + 1)
 
 
@@ -259,7 +390,7 @@ def _transition_ntbug2(state: NTBugState, obs: Observation, p: NTBugParams) -> P
             return Pattern.ALONG_COMMAND
         return Pattern.FOLLOW_OUTLINE
     if pattern is Pattern.TOWARD_LINE:
-        toward = _toward_line_rad(obs, p)
+        toward = _toward_line_nominal_rad(obs, state, p)
         blocked = obs.has_obstacle and abs(angle_diff(obs.bearing_rad, toward)) > HALF_PI + hyst
         if blocked and (not robust or _within_safe(obs, p)):
             return Pattern.FOLLOW_OUTLINE
@@ -275,38 +406,86 @@ def _transition_ntbug2(state: NTBugState, obs: Observation, p: NTBugParams) -> P
     return Pattern.ALONG_COMMAND
 
 
-def _toward_line_rad(obs: Observation, p: NTBugParams) -> float:
-    """Pattern 2's direction: theta_mode + theta_esc (literal); robust: the side of the line."""
+def _toward_line_nominal_rad(obs: Observation, state: NTBugState, p: NTBugParams) -> float:
+    """Pattern 2's heading for its tests: theta_mode + theta_esc (literal); robust: straight
+    toward the line, on the side given by the sign of d."""
     if p.variant is Variant.ROBUST and obs.line_offset_m != 0.0:
         side = -1.0 if obs.line_offset_m > 0.0 else 1.0
         return obs.theta_mode_rad + side * HALF_PI
-    return obs.theta_mode_rad + p.escape_angle_rad
+    return obs.theta_mode_rad + _escape_sign(state, p) * HALF_PI
 
 
-def _follow_outline_rad(obs: Observation, p: NTBugParams) -> float:
+def _line_hold_rad(obs: Observation, p: NTBugParams, max_rad: float) -> float:
+    """theta_mode - clip(atan(k d), +-max_rad): steer back onto the command line."""
+    turn = math.atan(p.line_gain_per_m * obs.line_offset_m)
+    return obs.theta_mode_rad - max(-max_rad, min(max_rad, turn))
+
+
+def _follow_outline_rad(obs: Observation, state: NTBugState, p: NTBugParams) -> float:
     """theta_obs + theta_esc, with the robust radial correction toward l = l_safe."""
-    theta = obs.bearing_rad + p.escape_angle_rad
+    sign = _escape_sign(state, p)
+    theta = obs.bearing_rad + sign * HALF_PI
     if p.variant is Variant.ROBUST:
         error_m = obs.distance_m - p.safe_distance_m
         turn = max(-p.radial_max_rad, min(p.radial_max_rad, p.radial_gain_rad_per_m * error_m))
-        # Turning by +escape_sign * turn moves the tangent toward the obstacle (for turn > 0).
-        theta += p.escape_sign * turn
+        # Turning by +sign * turn moves the tangent toward the obstacle (for turn > 0).
+        theta += sign * turn
     return wrap(theta)
 
 
-def direction_for(pattern: Pattern, obs: Observation, p: NTBugParams) -> float:
-    """The planned direction theta for a pattern (Algorithm 2's last block; eq 6)."""
+def direction_for(state: NTBugState, obs: Observation, p: NTBugParams) -> float:
+    """The planned direction theta for the state's pattern (Algorithm 2's last block; eq 6)."""
+    pattern = state.pattern
+    robust = p.variant is Variant.ROBUST
     if pattern is Pattern.FOLLOW_OUTLINE:
         if not obs.has_obstacle:
             return wrap(obs.theta_mode_rad)
-        return _follow_outline_rad(obs, p)
+        return _follow_outline_rad(obs, state, p)
     if pattern is Pattern.TOWARD_LINE:
-        return wrap(_toward_line_rad(obs, p))
+        if robust and obs.line_offset_m != 0.0:
+            return wrap(_line_hold_rad(obs, p, HALF_PI))
+        return wrap(_toward_line_nominal_rad(obs, state, p))
+    if robust:
+        return wrap(_line_hold_rad(obs, p, p.line_max_rad))
     return wrap(obs.theta_mode_rad)
 
 
+def _trap_check(state: NTBugState, obs: Observation, theta: float, p: NTBugParams) -> NTBugState:
+    """Robust trap bookkeeping for one tick of an encounter (module docstring, "traps")."""
+    turn = state.turn_rad
+    if math.isfinite(state.prev_theta_rad):
+        turn += angle_diff(theta, state.prev_theta_rad)
+    travelled = state.travelled_m
+    if math.isfinite(state.prev_progress_m) and math.isfinite(state.prev_offset_m):
+        travelled += math.hypot(
+            obs.progress_m - state.prev_progress_m, obs.line_offset_m - state.prev_offset_m
+        )
+    away = math.hypot(
+        obs.progress_m - state.anchor_progress_m, obs.line_offset_m - state.anchor_offset_m
+    )
+    revisited = travelled > p.trap_leave_m and away < p.trap_revisit_m
+    new = replace(state, turn_rad=turn, travelled_m=travelled)
+    if not (abs(turn) > TWO_PI + p.trap_turn_margin_rad or revisited):
+        return new
+    current = state.side if state.side is not None else _fixed_side(p)
+    if current.reason is SideReason.TRAP:
+        return replace(new, boxed_in=True)
+    side = replace(current, side=current.side.other, reason=SideReason.TRAP)
+    return replace(
+        new,
+        side=side,
+        turn_rad=0.0,
+        anchor_progress_m=obs.progress_m,
+        anchor_offset_m=obs.line_offset_m,
+        travelled_m=0.0,
+        prev_theta_rad=math.nan,
+    )
+
+
 def step(state: NTBugState, obs: Observation, p: NTBugParams) -> tuple[float, NTBugState]:
-    """One planner tick: (theta_rad, new state)."""
+    """One planner tick: (theta_rad, new state). A boxed-in state stays as it is."""
+    if state.boxed_in:
+        return wrap(obs.theta_mode_rad), state
     if p.planner is Planner.NTBUG1:
         target = _transition_ntbug1(state, obs, p)
     else:
@@ -314,8 +493,19 @@ def step(state: NTBugState, obs: Observation, p: NTBugParams) -> tuple[float, NT
     new = _enter(state, target, obs, p)
     if abs(obs.line_offset_m) > p.departure_m:
         new = replace(new, departed=True) if not new.departed else new
-    new = replace(new, prev_offset_m=obs.line_offset_m, prev_mode_diff_rad=_mode_diff(obs))
-    return direction_for(new.pattern, obs, p), new
+    theta = direction_for(new, obs, p)
+    if p.variant is Variant.ROBUST and new.pattern is not Pattern.COMPLIANT:
+        checked = _trap_check(new, obs, theta, p)
+        if checked.side is not new.side:
+            theta = direction_for(checked, obs, p)  # the switched side applies at once
+        new = checked
+    return theta, replace(
+        new,
+        prev_offset_m=obs.line_offset_m,
+        prev_progress_m=obs.progress_m,
+        prev_mode_diff_rad=_mode_diff(obs),
+        prev_theta_rad=theta,
+    )
 
 
 class NTBug:
@@ -339,3 +529,12 @@ class NTBug:
     @property
     def pattern(self) -> Pattern:
         return self.state.pattern
+
+    @property
+    def side(self) -> SideChoice | None:
+        """The current encounter's escape side (None in pattern 0)."""
+        return self.state.side
+
+    @property
+    def boxed_in(self) -> bool:
+        return self.state.boxed_in

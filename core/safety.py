@@ -2,9 +2,9 @@
 
 Order of the rules in `SafetyStage.apply` (each sees the previous one's output):
 
-1. Stop: e-stop, any flag in `stale` (stale sources, or MPC_FAILURE when the loop decides the
-   controller failed too often) or a non-finite command gives exactly zero at once. Stopping
-   is never ramped.
+1. Stop: e-stop, any flag in `stale` (stale sources, MPC_FAILURE when the loop decides the
+   controller failed too often, BOXED_IN when the planner found no way round) or a non-finite
+   command gives exactly zero at once. Stopping is never ramped.
 2. Yaw-rate clip: |wz| <= yaw_rate_limit_radps.
 3. Speed clip: the (vx, vy) vector is scaled so that its norm is <= speed_limit_mps (the
    direction is kept).
@@ -44,6 +44,7 @@ class StopReason(enum.Flag):
     HARD_STOP = enum.auto()  # an approaching component was removed near an obstacle
     MPC_FAILURE = enum.auto()
     INVALID_COMMAND = enum.auto()  # non-finite twist from upstream
+    BOXED_IN = enum.auto()  # the planner found no way round on either side (a trap)
 
 
 class Limit(enum.Flag):

@@ -37,8 +37,9 @@ from app.console.actions import (
 )
 from app.console.lease import ControlLease
 from app.console.runner import CostmapSnapshot, LoopRunner, Snapshot, next_deadline
+from core.escape import EscapeSide
 from core.kinematics import MecanumGeometry
-from core.ntbug import HALF_PI, Planner, Variant
+from core.ntbug import Planner, Variant
 from core.types import Pose2D
 
 log = logging.getLogger(__name__)
@@ -420,10 +421,12 @@ class ConsolePage:
                 "variant", [m.value for m in Variant], initial_value=p.variant.value, order=30.2
             )
             side = cg.add_dropdown(
-                "theta_esc side",
-                ["left (+pi/2)", "right (-pi/2)"],
-                initial_value="left (+pi/2)" if p.escape_sign > 0 else "right (-pi/2)",
+                "escape side",
+                [m.value for m in EscapeSide],
+                initial_value=p.escape_side.value,
                 order=30.3,
+                hint="left: theta_esc = -pi/2; right: +pi/2 (the paper's); auto: the shorter "
+                "way round, chosen per obstacle from the map (robust variant)",
             )
             lsafe = cg.add_slider("l_safe (m)", 0.25, 1.5, 0.01, p.safe_distance_m, order=30.4)
             dsigma = cg.add_number(
@@ -437,7 +440,7 @@ class ConsolePage:
 
         on(planner, "planner", Planner)
         on(variant, "variant", Variant)
-        on(side, "escape_angle_rad", lambda v: HALF_PI if v.startswith("left") else -HALF_PI)
+        on(side, "escape_side", EscapeSide)
         on(lsafe, "safe_distance_m", float)
         on(dsigma, "line_tolerance_m", float)
         cc.planner = {
@@ -640,7 +643,7 @@ class ConsolePage:
         values: dict[str, Any] = {
             "planner": p.planner.value,
             "variant": p.variant.value,
-            "side": "left (+pi/2)" if p.escape_sign > 0 else "right (-pi/2)",
+            "side": p.escape_side.value,
             "safe_distance_m": p.safe_distance_m,
             "line_tolerance_m": p.line_tolerance_m,
         }
@@ -863,7 +866,9 @@ class ConsolePage:
 
     def _render_panel(self, snap: Snapshot, runner: LoopRunner, *, slow: bool) -> None:
         rec = snap.record
-        self._pattern_html.content = panel.pattern_html(rec.pattern, snap.planner_params)
+        self._pattern_html.content = panel.pattern_html(
+            rec.pattern, snap.planner_params, rec.escape
+        )
         self._stiffness_bar.value = panel.stiffness_percent(rec.rho)  # type: ignore[misc]
         self._stiffness_html.content = panel.stiffness_html(rec)
         self._gesture_html.content = panel.gesture_html(rec.last_gesture, rec.last_gesture_origin)

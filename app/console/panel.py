@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 from app.loop import SourceHealth, TickRecord
 from core.command import Command
+from core.escape import SideChoice
 from core.ntbug import NTBugParams, Pattern
 from core.types import Gesture, GestureOrigin
 
@@ -48,19 +49,31 @@ def stiffness_percent(rho: float) -> float:
     return min(100.0, max(0.0, 100.0 * rho))
 
 
-def pattern_html(pattern: Pattern, params: NTBugParams) -> str:
+def escape_text(params: NTBugParams, escape: SideChoice | None) -> str:
+    """The escape side setting and, during an encounter, the side in use and why."""
+    text = f"escape {params.escape_side.value}"
+    if escape is not None:
+        text += f": {escape.describe()}"
+    return text
+
+
+def pattern_html(pattern: Pattern, params: NTBugParams, escape: SideChoice | None = None) -> str:
     colour = PATTERN_COLOUR[pattern]
     mode = mode_of(pattern)
     planner = PLANNER_LABEL.get(params.planner.value, params.planner.value)
-    side = "left (+pi/2)" if params.escape_sign > 0 else "right (-pi/2)"
+    side = html.escape(escape_text(params, escape))
+    side_data = "" if escape is None else escape.side.value
+    reason = "" if escape is None else escape.reason.value
     return (
         f'<div id="semg-pattern" data-pattern="{int(pattern)}" data-mode="{mode.value}" '
         f'style="background:{colour};color:#fff;font-size:1.5em;font-weight:700;'
         f'padding:10px 8px;border-radius:8px;text-align:center">{html.escape(pattern.label)}</div>'
         f'<div id="semg-planner" data-planner="{params.planner.value}" '
         f'data-variant="{params.variant.value}" style="margin-top:4px;font-size:0.95em">'
-        f"{planner} ({params.variant.value}), escape {side}, l_safe "
-        f"{params.safe_distance_m:.2f} m &middot; mode <b>{mode.value}</b></div>"
+        f"{planner} ({params.variant.value}), l_safe {params.safe_distance_m:.2f} m "
+        f"&middot; mode <b>{mode.value}</b></div>"
+        f'<div id="semg-escape" data-side="{side_data}" data-reason="{reason}" '
+        f'style="font-size:0.9em">{side}</div>'
     )
 
 

@@ -39,6 +39,7 @@ from app.recording import schemas as S
 from app.scenario import Scenario
 from core.command import Command
 from core.emg import StiffnessParams
+from core.escape import EscapeSide, SideChoice, SideReason
 from core.mpc import SolveStatus
 from core.ntbug import NTBugParams, Pattern
 from core.safety import StopReason
@@ -436,6 +437,7 @@ def encode_tick(
                 "obstacle_bearing_rad": num(rec.obstacle_bearing_rad),
                 "line_offset_m": num(rec.line_offset_m),
                 "progress_m": num(rec.progress_m),
+                "escape": _escape_to_dict(rec.escape),
             },
         )
     )
@@ -533,6 +535,30 @@ def encode_tick(
     return out
 
 
+def _escape_to_dict(escape: SideChoice | None) -> Message | None:
+    if escape is None:
+        return None
+    return {
+        "side": escape.side.value,
+        "reason": escape.reason.value,
+        "left_m": num(escape.left_m),
+        "right_m": num(escape.right_m),
+        "lateral_mps": escape.lateral_mps,
+    }
+
+
+def _escape_from_dict(d: Mapping[str, Any] | None) -> SideChoice | None:
+    if d is None:
+        return None
+    return SideChoice(
+        side=EscapeSide(d["side"]),
+        reason=SideReason(d["reason"]),
+        left_m=unnum(d["left_m"]),
+        right_m=unnum(d["right_m"]),
+        lateral_mps=float(d["lateral_mps"]),
+    )
+
+
 def _opt_enum(cls: Any, v: Any) -> Any:
     return None if v is None else cls(v)
 
@@ -554,6 +580,7 @@ def decode_tick(msgs: Mapping[str, Mapping[str, Any]]) -> TickRecord:
         theta_cmd_rad=unnum(cm["theta_cmd_rad"]),
         theta_plan_rad=unnum(nb["theta_plan_rad"]),
         pattern=Pattern(int(nb["pattern"])),
+        escape=_escape_from_dict(nb.get("escape")),
         closest_obstacle_m=unnum(nb["closest_obstacle_m"], math.inf),
         obstacle_bearing_rad=unnum(nb["obstacle_bearing_rad"]),
         line_offset_m=unnum(nb["line_offset_m"]),

@@ -263,7 +263,8 @@ COMMAND_SCHEMA = _schema(
 )
 NTBUG_SCHEMA = _schema(
     "semg.NTBugState",
-    "NT-Bug pattern and direction; closest obstacle l (null: none) and theta_obs; offset d",
+    "NT-Bug pattern and direction; closest obstacle l (null: none) and theta_obs; offset d; "
+    "escape side",
     timestamp=_TIME,
     tick=_TICK,
     pattern=_INT,
@@ -273,6 +274,11 @@ NTBUG_SCHEMA = _schema(
     obstacle_bearing_rad=_NUM,
     line_offset_m=_NUM,
     progress_m=_NUM,
+    escape={
+        "type": ["object", "null"],
+        "description": "the encounter's escape side and why (null in pattern 0): side, "
+        "reason, left_m / right_m (estimated detours), lateral_mps (the obstacle's motion)",
+    },
 )
 MPC_SCHEMA = _schema(
     "semg.Mpc",

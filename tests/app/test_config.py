@@ -50,7 +50,7 @@ def test_file_overrides_and_enums(tmp_path: Path) -> None:
         ('[planner]\nsafe_distance_m = "far"\n', "planner.safe_distance_m: expected a number"),
         ("[mpc]\nhorizon = 2.5\n", "mpc.horizon: expected an integer"),
         ('[planner]\nplanner = "bug3"\n', "planner.planner: expected one of 'ntbug1', 'ntbug2'"),
-        ("[planner]\nescape_angle_rad = 1.0\n", "escape_angle_rad"),
+        ('[planner]\nescape_side = "up"\n', "planner.escape_side: expected one of 'left'"),
         ("[loop]\nperiod_s = 0.0\n", "period_s"),
         ("[stiffness]\nzeta_min = 90.0\n", "stiffness"),
         ("[planner\n", "not valid TOML"),

@@ -206,8 +206,8 @@ def test_box_placed_while_running_appears_in_the_world() -> None:
 def test_updated_params_names_the_field() -> None:
     p = NTBugParams()
     assert updated_params(p, safe_distance_m=0.5) == NTBugParams(safe_distance_m=0.5)
-    msg = updated_params(p, escape_angle_rad=1.0)
-    assert isinstance(msg, str) and "escape_angle_rad" in msg and "1.0" in msg
+    msg = updated_params(p, return_band_m=1.0)
+    assert isinstance(msg, str) and "return_band_m" in msg and "1.0" in msg
 
 
 def test_effort_reads_the_demo_arm() -> None:

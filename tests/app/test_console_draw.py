@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from app.console import draw, panel
 from app.loop import SourceHealth
 from core.costmap import Cost
+from core.escape import EscapeSide, SideChoice, SideReason
 from core.ntbug import NTBugParams, Pattern, Planner, Variant
 from core.types import Gesture, GestureOrigin, Pose2D, Scan
 
@@ -154,12 +155,17 @@ def test_ray_to_ground() -> None:
 
 def test_panel_pattern_mode_and_planner() -> None:
     params = NTBugParams(
-        planner=Planner.NTBUG1, variant=Variant.LITERAL, escape_angle_rad=-math.pi / 2
+        planner=Planner.NTBUG1, variant=Variant.LITERAL, escape_side=EscapeSide.LEFT
     )
     html = panel.pattern_html(Pattern.FOLLOW_OUTLINE, params)
     assert 'data-pattern="1"' in html and 'data-mode="avoiding"' in html
     assert "1 - following outline" in html and panel.PATTERN_COLOUR[Pattern.FOLLOW_OUTLINE] in html
-    assert "NT-Bug1 (literal)" in html and "right (-pi/2)" in html
+    assert "NT-Bug1 (literal)" in html and "escape left" in html and 'data-side=""' in html
+    # During an encounter: the side in use and why, with the estimated detours.
+    choice = SideChoice(EscapeSide.RIGHT, SideReason.SHORTER, left_m=2.91, right_m=2.33)
+    html = panel.pattern_html(Pattern.FOLLOW_OUTLINE, NTBugParams(), choice)
+    assert 'data-side="right" data-reason="shorter"' in html
+    assert "escape auto: escape right (shorter: left 2.91 m, right 2.33 m)" in html
     assert panel.mode_of(Pattern.COMPLIANT) is panel.Mode.COMPLIANT
     assert len(set(panel.PATTERN_COLOUR.values())) == len(Pattern)
 

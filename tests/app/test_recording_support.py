@@ -31,6 +31,7 @@ from app.run import scenario_config
 from app.scenario import Scenario, load_scenario
 from app.simrig import build_sim_rig
 from core.command import Command
+from core.escape import EscapeSide, SideChoice, SideReason
 from core.mpc import SolveStatus
 from core.ntbug import Pattern
 from core.safety import StopReason
@@ -132,6 +133,9 @@ def synthetic_record(k: int, *, n_beams: int = 2000) -> TickRecord:
         theta_cmd_rad=0.0,
         theta_plan_rad=0.1 * (k % 7),
         pattern=Pattern(k % 4),
+        escape=None
+        if k % 4 == 0
+        else SideChoice(EscapeSide.LEFT, SideReason.SHORTER, 2.0 + 0.01 * k, math.nan, 0.0),
         closest_obstacle_m=math.inf if k % 5 == 0 else 1.0 + 0.01 * k,
         obstacle_bearing_rad=math.nan if k % 5 == 0 else 0.3,
         line_offset_m=-0.002 * k,

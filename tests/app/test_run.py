@@ -6,7 +6,6 @@ import csv
 import json
 import subprocess
 import sys
-from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -16,16 +15,15 @@ from app.cli import main
 from app.config import Config
 from app.run import CSV_COLUMNS, scenario_config, simulate
 from app.scenario import load_scenario
-from core.ntbug import Planner, Variant
+from tests.app import sim_runs
 
 PAPER_SCENARIOS = ("l_shape", "concave", "static_dynamic")
 
 
-@cache
-def summary(name: str, planner: str, variant: str = "robust") -> dict[str, Any]:
-    sc = load_scenario(name)
-    cfg = scenario_config(Config(), sc, planner=Planner(planner), variant=Variant(variant))
-    return simulate(sc, config=cfg, seed=0, keep_records=False).summary
+def summary(
+    name: str, planner: str, variant: str = "robust", escape: str | None = None
+) -> dict[str, Any]:
+    return sim_runs.run(name, planner, variant, escape).summary
 
 
 @pytest.mark.parametrize("planner", ["ntbug1", "ntbug2"])
@@ -34,7 +32,8 @@ def test_robust_planners_avoid_return_and_track(name: str, planner: str) -> None
     s = summary(name, planner)
     assert not s["collided"] and s["min_clearance_m"] > 0.2
     assert s["returned_to_line"], s
-    assert s["final_pattern"] == 0 and abs(s["final_line_offset_m"]) <= 0.01
+    # Back on the line: the line hold closes the offset the return leaves (to ~1e-12 m).
+    assert s["final_pattern"] == 0 and abs(s["final_line_offset_m"]) <= 0.001
     # The paper's claim: tracking error within 0.01 m.
     assert s["tracking_error_max_m"] <= 0.01
     assert s["mpc_failures"] == 0
@@ -43,8 +42,9 @@ def test_robust_planners_avoid_return_and_track(name: str, planner: str) -> None
 
 @pytest.mark.parametrize("name", ["l_shape", "concave"])
 def test_ntbug2_path_is_shorter_and_smoother_than_ntbug1(name: str) -> None:
-    """Paper Sec. V: NT-Bug2's avoidance path is shorter, with fewer switches of direction."""
-    b1, b2 = summary(name, "ntbug1"), summary(name, "ntbug2")
+    """Paper Sec. V: NT-Bug2's avoidance path is shorter, with fewer switches of direction, in
+    the paper's setting (theta_esc = +pi/2, the right side, fixed for the run)."""
+    b1, b2 = summary(name, "ntbug1", escape="right"), summary(name, "ntbug2", escape="right")
     assert b2["avoidance_path_m"] < b1["avoidance_path_m"] - 0.5
     assert b2["direction_switches"] < b1["direction_switches"]
     # Same time budget, so the shorter detour shows as more progress along the command.

@@ -60,7 +60,7 @@ def test_open_is_empty_and_forward() -> None:
 
 def test_l_shape_blocks_the_forward_line() -> None:
     s = load_scenario("l_shape")
-    assert s.planner == PlannerOverrides(0.55, math.pi / 2, 0.002)
+    assert s.planner == PlannerOverrides(0.55, None, 0.002)
     assert s.operator[0].gesture == Gesture.FIST
     # The bar's near face is at x = 1.5 across the command line y = 0.
     assert forward_range_m(s, 0.0) == pytest.approx(1.5)
@@ -244,8 +244,12 @@ def test_wrong_types_name_the_expected_type(tmp_path: Path, text: str, expected:
             "robot.start_xy_m: robot footprint (radius_m 0.2) overlaps obstacles[0] by 0.100 m",
         ),
         (
-            GOOD + "[planner]\nescape_angle_rad = 1.0\n",
-            "planner.escape_angle_rad: expected +pi/2 or -pi/2, got 1.0",
+            GOOD + '[planner]\nescape_side = "up"\n',
+            "planner.escape_side: expected one of 'left', 'right', 'auto', got 'up'",
+        ),
+        (
+            GOOD + "[planner]\nescape_side = 1.0\n",
+            "planner.escape_side: expected one of 'left', 'right', 'auto', got a number 1.0",
         ),
         (GOOD + "[planner]\nsafe_distance_m = 0.0\n", "planner.safe_distance_m: expected"),
         (GOOD + "[laser]\nrange_m = -1.0\n", "laser.range_m: must be finite and > 0, got -1.0"),

@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 
 from app.config import Config
 from app.loop import ControlLoop, EStopAction, ResetEStopAction
+from core.escape import EscapeSide
 from core.ntbug import NTBug, NTBugParams, Observation, Pattern, Planner, Variant
 from core.safety import SafetyParams, SafetyStage, StopReason
 from core.types import (
@@ -240,16 +241,18 @@ def observations(draw: st.DrawFn) -> Observation:
     st.lists(observations(), min_size=1, max_size=60),
     st.sampled_from(list(Planner)),
     st.sampled_from(list(Variant)),
-    st.sampled_from([math.pi / 2, -math.pi / 2]),
+    st.sampled_from(list(EscapeSide)),
     st.floats(0.05, 5.0),
 )
 def test_ntbug_stays_in_its_patterns_with_a_finite_state(
-    obs_seq: list[Observation], planner: Planner, variant: Variant, escape: float, l_safe: float
+    obs_seq: list[Observation],
+    planner: Planner,
+    variant: Variant,
+    escape: EscapeSide,
+    l_safe: float,
 ) -> None:
     bug = NTBug(
-        NTBugParams(
-            planner=planner, variant=variant, escape_angle_rad=escape, safe_distance_m=l_safe
-        )
+        NTBugParams(planner=planner, variant=variant, escape_side=escape, safe_distance_m=l_safe)
     )
     for obs in obs_seq:
         theta = bug.step(obs)

@@ -53,7 +53,7 @@ def capture_avoidance(
     """Drive Forward and save a screenshot to `out` a second into `pattern`."""
     dismiss_notifications(page)
     # the L (x 1.5 .. 3.0 m), the start and the detour below it, left of the side panel
-    frame_camera(app, center_xy_m=(2.6, -0.4), height_m=7.5)
+    frame_camera(app, center_xy_m=(2.6, 0.4), height_m=7.5)
     button(page, "Forward").click()
     wait_until(lambda: pattern_now(app) is pattern, timeout_s=90, what=f"pattern {pattern}")
     time.sleep(1.0)  # the costmap texture and the trails catch up

@@ -1,5 +1,6 @@
 """Driving into `l_shape` from the page: NT-Bug1 (chosen in the page's planner dropdown) and
-NT-Bug2 side by side, each in its own console, at full effort.
+NT-Bug2 side by side, each in its own console, at full effort, the escape side automatic (the
+short way round the bar is to the left).
 
 Oracles: the scenario's geometry (the L spans x 1.5 .. 3.0 m; getting past means x beyond its far
 end and back on the command line y = 0), the simulator's true clearance of the footprint from the
@@ -73,9 +74,15 @@ def test_l_shape_avoided_with_both_planners_patterns_on_the_page(
         )
         page1.wait_for_selector("#semg-planner[data-planner='ntbug1']", timeout=10_000)
         assert _planner(bug2) == "ntbug2"  # the default
-        frame_camera(bug2, center_xy_m=(2.6, -0.4), height_m=7.5)
+        frame_camera(bug2, center_xy_m=(2.6, 0.4), height_m=7.5)
         button(page1, "Forward").click()
         button(page2, "Forward").click()
+
+        # The automatic escape side: the bar reaches 0.6 m to the left of the line and 0.8 m to
+        # the right, so the encounter goes left, and the page says so and why.
+        escape = "#semg-escape[data-side='left'][data-reason='shorter']"
+        for page in (page1, page2):
+            page.wait_for_selector(escape, timeout=60_000)
 
         # NT-Bug2 heads back to the line (pattern 2) on the page: the screenshot's moment
         page2.wait_for_selector("#semg-pattern[data-pattern='2']", timeout=90_000)
