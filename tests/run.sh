@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Installs everything the test suite needs on a fresh Debian machine and runs it:
 # a venv with the project and its test extras, Debian's chromium for the browser tests (when
-# missing), then ruff, mypy and pytest. Exits non-zero if anything fails or no test ran.
+# missing), then ruff, mypy and pytest. pytest runs in a private network namespace
+# (tests/netns.sh) so that DDS and LSL discovery, which multicast, never leave this machine.
+# Exits non-zero if anything fails or no test ran.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -23,9 +25,9 @@ echo "== ruff"
 .venv/bin/ruff format --check .
 echo "== mypy"
 .venv/bin/mypy
-echo "== pytest"
+echo "== pytest (in a private network namespace: only lo, multicast routed to it)"
 set +e
-.venv/bin/python -m pytest -q -p no:cacheprovider "$@"
+bash tests/netns.sh .venv/bin/python -m pytest -q -p no:cacheprovider "$@"
 rc=$?
 set -e
 if [ "$rc" = "5" ]; then
