@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import socket
+
+import pytest
 
 
 def free_port() -> int:
@@ -17,10 +20,6 @@ PRIVATE_NET_ENV = "SEMG_PRIVATE_NET"
 def require_private_network() -> None:
     """Skip unless running inside tests/netns.sh's private network namespace (the README's test
     command always is): DDS and LSL discovery multicast, and must not reach other machines."""
-    import os
-
-    import pytest
-
     if os.environ.get(PRIVATE_NET_ENV) != "1":
         pytest.skip(
             "needs the private network namespace of tests/netns.sh (bash tests/run.sh runs "
