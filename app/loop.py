@@ -27,14 +27,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from app.config import Config
-from core.command import Command, CommandState, apply_command, command_for_gesture
+from core.command import Command, CommandLine, CommandState, apply_command, command_for_gesture
 from core.costmap import ClosestObstacle, RollingCostmap
 from core.emg import StiffnessEstimator, StiffnessParams
-from core.escape import MapHistory, SideChoice
+from core.escape import MapHistory, SideChoice, pocket_mouth
 from core.mpc import MpcTracker, SolveStatus, error_state
-from core.ntbug import NTBug, NTBugParams, Observation, Pattern
+from core.ntbug import NTBug, NTBugParams, Observation, Pattern, Variant
 from core.reference import ReferenceGenerator
 from core.safety import SafetyStage, StopReason
 from core.types import (
@@ -196,6 +197,22 @@ class TickRecord:
 _MIN_SCAN_SPAN = 0.9  # of the widest scan seen, for a scan to count as a full one
 
 
+def _closer(closest: ClosestObstacle, cells: NDArray[np.float64], pose: Pose2D) -> ClosestObstacle:
+    """The closer of the map's closest cell and the nearest of `cells` ((k, 2) world m)."""
+    dx = pose.x_m - cells[:, 0]
+    dy = pose.y_m - cells[:, 1]
+    d2 = dx * dx + dy * dy
+    k = int(np.argmin(d2))
+    distance = math.sqrt(float(d2[k]))
+    if distance >= closest.distance_m:
+        return closest
+    return ClosestObstacle(
+        distance_m=distance,
+        bearing_rad=math.atan2(float(dy[k]), float(dx[k])),
+        cell_xy_m=(float(cells[k, 0]), float(cells[k, 1])),
+    )
+
+
 def _sees_anything(scan: Scan) -> bool:
     """True if some beam is an echo or a no-return (+inf, >= range_max_m), not all invalid."""
     r = scan.ranges_m
@@ -225,6 +242,8 @@ class ControlLoop:
         self.stiffness = StiffnessEstimator(config.stiffness)
         self.costmap = RollingCostmap(config.costmap)
         self._maps = MapHistory()  # map snapshots: is an obstacle moving (core.escape)
+        self._mouth: NDArray[np.float64] | None = None  # a pocket's virtual mouth (core.escape)
+        self._mouth_line: CommandLine | None = None
         self.planner = NTBug(config.planner)
         self.reference = ReferenceGenerator(config.loop.period_s)
         self.mpc = MpcTracker(config.mpc)
@@ -239,9 +258,7 @@ class ControlLoop:
         self._ref_pose: Pose2D | None = None
         self._last_gesture: tuple[Gesture, GestureOrigin] | None = None
         self._prev_tick_s: float | None = None
-        self._prev_twist = Twist2D.zero()
         self._ref_velocity = (0.0, 0.0)
-        self._zero_speed_sent = False
         self._last_seeing_scan_s: float | None = None  # newest scan with a usable beam
         self._scan_span_rad = 0.0  # the widest scan seen (the lidar's field of view)
         self.log: list[str] = []  # control actions with the client id, for the console log
@@ -386,16 +403,16 @@ class ControlLoop:
         if line is not None:
             d = line.offset_m(pose.x_m, pose.y_m)
             progress = line.progress_m(pose.x_m, pose.y_m)
+            mouth = self._pocket(line, pose, fresh_map=scan is not None, events=events)
+            seen = closest if mouth is None else _closer(closest, mouth, pose)
             obs = Observation(
-                distance_m=closest.distance_m,
-                bearing_rad=closest.bearing_rad,
+                distance_m=seen.distance_m,
+                bearing_rad=seen.bearing_rad,
                 theta_mode_rad=line.theta_mode_rad,
                 line_offset_m=d,
                 progress_m=progress,
                 position_xy_m=(pose.x_m, pose.y_m),
-                map_view=lambda age_s: self._maps.view(
-                    now_s, self.costmap.lethal_points_m(), age_s=age_s
-                ),
+                map_view=lambda age_s: self._maps.view(now_s, self._planner_points(), age_s=age_s),
             )
             side_before, boxed_before = self.planner.side, self.planner.boxed_in
             theta = self.planner.step(obs)
@@ -458,7 +475,6 @@ class ControlLoop:
 
         # write: the base once
         self.base.write_twist(safe.twist, now_s)
-        self._prev_twist = safe.twist
 
         tick_us = (time.perf_counter() - start) * 1e6
         overrun = tick_us * 1e-6 > period
@@ -504,6 +520,40 @@ class ControlLoop:
         )
         self.tick_count += 1
         return record
+
+    def _pocket(
+        self, line: CommandLine, pose: Pose2D, *, fresh_map: bool, events: list[str]
+    ) -> NDArray[np.float64] | None:
+        """The virtual wall across a pocket's mouth ahead on the line (core.escape), recomputed
+        when the map or the line changed; None without one (or in the literal variant)."""
+        p = self.planner.params
+        if p.variant is not Variant.ROBUST or p.pocket_half_width_m <= 0.0:
+            return None
+        if fresh_map or line is not self._mouth_line:
+            had = self._mouth is not None
+            self._mouth_line = line
+            self._mouth = pocket_mouth(
+                self.costmap.lethal_points_m(),
+                robot_xy_m=(pose.x_m, pose.y_m),
+                line_xy_m=(line.anchor_x_m, line.anchor_y_m),
+                theta_mode_rad=line.theta_mode_rad,
+                safe_distance_m=p.safe_distance_m,
+                half_width_m=p.pocket_half_width_m,
+                lookahead_m=p.pocket_lookahead_m,
+                step_m=p.side_grid_m,
+            )
+            if self._mouth is not None and not had:
+                (x0, y0), (x1, y1) = self._mouth[0], self._mouth[-1]
+                events.append(
+                    f"pocket ahead: its mouth ({x0:.2f}, {y0:.2f}) - ({x1:.2f}, {y1:.2f}) m "
+                    "is a wall for the planner"
+                )
+        return self._mouth
+
+    def _planner_points(self) -> NDArray[np.float64]:
+        """The lethal cells the planner sees: the map's, and a pocket's virtual mouth."""
+        points = self.costmap.lethal_points_m()
+        return points if self._mouth is None else np.concatenate((points, self._mouth))
 
     def _limited_reference_velocity(
         self, vx_mps: float, vy_mps: float, dt_s: float

@@ -26,6 +26,14 @@ once per encounter, when pattern 1 is entered, from what the costmap holds then:
 
 Only what the map holds is used: the far side of an obstacle that the laser has not seen yet
 does not count, so the estimate is a lower bound on each side's detour, not a plan.
+
+Pockets (`pocket_mouth`): NT-Bug reacts only within l_safe, so a cup that opens toward the robot
+across the command line would be entered to its back wall and left the way the robot came. When
+the map shows one ahead (the command line's l_safe corridor blocked, both sides of it walled in
+all the way from some point, the mouth, to the block, and neither wall reaching back past the
+robot), the planner is given a virtual wall of cells across the mouth: it meets the cup at the
+mouth and goes round the outside. Only the planner sees the virtual wall; the safety stage and
+the map do not.
 """
 
 from __future__ import annotations
@@ -303,6 +311,79 @@ def lateral_motion_mps(
     if shift_lo <= -min_shift_m and shift_hi <= -min_shift_m:
         return max(shift_lo, shift_hi) / view.past_age_s
     return 0.0
+
+
+def pocket_mouth(
+    points_xy_m: NDArray[np.float64],
+    *,
+    robot_xy_m: tuple[float, float],
+    line_xy_m: tuple[float, float],
+    theta_mode_rad: float,
+    safe_distance_m: float,
+    half_width_m: float,
+    lookahead_m: float,
+    step_m: float,
+) -> NDArray[np.float64] | None:
+    """Virtual cells across the mouth of a pocket ahead on the command line, or None.
+
+    points_xy_m: (k, 2) float64 lethal cells (world, m); line_xy_m: a point of the command line
+    (its anchor). The corridor is the line +- l_safe; a wall of the pocket is a cell between
+    l_safe and half_width_m from the line on its side. Along the corridor, in bins of step_m
+    from the robot to the first blocking cell (within lookahead_m), both walls must be present
+    from the mouth on, with no gap on either side longer than 2 (l_safe - step_m) (a gap the
+    robot could leave through); neither wall may be present in the bin of the robot or behind
+    it (then the robot is inside already). Returns (m, 2) float64 world points spaced step_m
+    across the mouth, from one wall's inner face to the other's.
+    """
+    if points_xy_m.shape[0] == 0:
+        return None
+    c, s = math.cos(theta_mode_rad), math.sin(theta_mode_rad)
+    rx, ry = robot_xy_m
+    u = (points_xy_m[:, 0] - rx) * c + (points_xy_m[:, 1] - ry) * s
+    w = -(points_xy_m[:, 0] - line_xy_m[0]) * s + (points_xy_m[:, 1] - line_xy_m[1]) * c
+    in_corridor = (np.abs(w) < safe_distance_m) & (u > 0.0) & (u < lookahead_m)
+    if not in_corridor.any():
+        return None
+    block_m = float(u[in_corridor].min())
+    n_bins = int(block_m // step_m)
+    if n_bins < 2:
+        return None
+    near = (u > -lookahead_m) & (u < block_m) & (np.abs(w) <= half_width_m)
+    left = near & (w >= safe_distance_m)
+    right = near & (w <= -safe_distance_m)
+    if (left & (u <= step_m)).any() or (right & (u <= step_m)).any():
+        return None  # a wall reaches back to the robot: it is inside, or beside a wall
+    bins = np.arange(n_bins)
+
+    def present(side: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        k = np.floor(u[side] / step_m).astype(np.int64)
+        return np.isin(bins, k[(k >= 0) & (k < n_bins)])
+
+    both = present(left) & present(right)
+    if not both[-1]:
+        return None
+    # The mouth: where the walled stretch that reaches the block begins, across short gaps.
+    max_gap = max(1, int(2.0 * (safe_distance_m - step_m) / step_m))
+    mouth, gap = n_bins - 1, 0
+    for k in range(n_bins - 1, -1, -1):
+        if both[k]:
+            mouth, gap = k, 0
+        else:
+            gap += 1
+            if gap > max_gap:
+                break
+    if mouth <= 1:
+        return None
+    mouth_u = mouth * step_m
+    at_mouth = (u >= mouth_u) & (u < mouth_u + step_m)
+    w_left = float(w[left & at_mouth].min())
+    w_right = float(w[right & at_mouth].max())
+    across = np.arange(w_right, w_left + 0.5 * step_m, step_m)
+    # World coordinates: mouth_u along the command from the robot, across from the line.
+    off = (rx - line_xy_m[0]) * c + (ry - line_xy_m[1]) * s + mouth_u
+    x = line_xy_m[0] + off * c - across * s
+    y = line_xy_m[1] + off * s + across * c
+    return np.column_stack((x, y))
 
 
 def choose_side(estimate: SideEstimate | None, *, tie_m: float) -> SideChoice:

@@ -56,6 +56,10 @@ Two variants (NOTES-paper.md, "NT-Bug"):
     switches side once, from where it is. A second trap in the same encounter means the robot
     is boxed in: the planner stops (`NTBugState.boxed_in`, the loop commands zero and says so)
     until a new command.
+  - pockets (`pocket_half_width_m`, 0 turns it off; `pocket_lookahead_m`): a cup ahead that
+    opens toward the robot across the command line gets a virtual wall across its mouth for the
+    planner (`core.escape.pocket_mouth`, computed by the loop and folded into the observation's
+    l, theta_obs and map), so the robot goes round the cup instead of into it and back out.
 """
 
 from __future__ import annotations
@@ -138,6 +142,8 @@ class NTBugParams:
     trap_turn_margin_rad: float = math.pi / 4.0
     trap_leave_m: float = 1.0
     trap_revisit_m: float = 0.25
+    pocket_half_width_m: float = 1.1
+    pocket_lookahead_m: float = 3.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.planner, Planner):
@@ -174,6 +180,8 @@ class NTBugParams:
             "line_max_rad": (self.line_max_rad, HALF_PI),
             "side_tie_m": (self.side_tie_m, 10.0),
             "trap_turn_margin_rad": (self.trap_turn_margin_rad, TWO_PI),
+            "pocket_half_width_m": (self.pocket_half_width_m, 10.0),
+            "pocket_lookahead_m": (self.pocket_lookahead_m, 50.0),
         }
         for name, (value, hi) in _nonneg.items():
             if not (0.0 <= value <= hi):

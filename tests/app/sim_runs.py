@@ -38,11 +38,15 @@ def scenario(name: str) -> Scenario:
 @dataclass(frozen=True)
 class Encounter:
     """One avoidance: from the first tick out of pattern 0 (the hit) to the first tick back in
-    it (the return). path_m: the distance driven between them."""
+    it (the return). path_m: the distance driven between them; command: the tick the command
+    in force was given (its line anchored), from_command_m: the distance from there to the
+    return."""
 
     hit: TickRecord
     back: TickRecord
     path_m: float
+    command: TickRecord
+    from_command_m: float
 
 
 def _command_changed(a: TickRecord, b: TickRecord) -> bool:
@@ -55,15 +59,19 @@ def encounters(records: list[TickRecord]) -> list[Encounter]:
     """The avoidances that ended in a return to the line (not those a new command ended)."""
     out: list[Encounter] = []
     hit: TickRecord | None = None
-    path = 0.0
+    command = records[0]
+    path = from_command = 0.0
     for prev, rec in itertools.pairwise(records):
-        if hit is not None:
-            path += math.hypot(rec.pose.x_m - prev.pose.x_m, rec.pose.y_m - prev.pose.y_m)
+        step = math.hypot(rec.pose.x_m - prev.pose.x_m, rec.pose.y_m - prev.pose.y_m)
+        path += step
+        from_command += step
+        if _command_changed(prev, rec):
+            command, from_command = rec, 0.0
         if prev.pattern is Pattern.COMPLIANT and rec.pattern is not Pattern.COMPLIANT:
             hit, path = rec, 0.0
         elif hit is not None and (rec.pattern is Pattern.COMPLIANT or _command_changed(prev, rec)):
             if rec.pattern is Pattern.COMPLIANT and not _command_changed(prev, rec):
-                out.append(Encounter(hit, rec, path))
+                out.append(Encounter(hit, rec, path, command, from_command))
             hit = None
     return out
 

@@ -2,8 +2,9 @@
 
 Oracles: the scenario's geometry; the shortest path that keeps l_safe from every obstacle
 (`tests.app.visibility`, a visibility graph of its own), against which each avoidance is
-measured from where it starts (the hit: the first tick out of pattern 0) to where the robot is
-back on the line (the first tick in pattern 0 again), between the same two points.
+measured twice, between the same two points: from where it starts (the hit: the first tick out
+of pattern 0) to where the robot is back on the line (the first tick in pattern 0 again), and
+from where the command was given (the line's anchor) to the same return.
 
 Every bound has a wide margin over what the simulator gives on any host (the measured values are
 in the comments), so last-bit differences between CPUs cannot flip them.
@@ -81,8 +82,9 @@ def test_no_collision_and_back_on_the_line_for_good(name: str, planner: str) -> 
 @pytest.mark.parametrize("planner", PLANNERS)
 @pytest.mark.parametrize("name", STATIC)
 def test_avoidance_within_1_3_of_the_shortest_l_safe_path(name: str, planner: str) -> None:
-    """Measured 1.005 .. 1.047 (the fixed theta_esc of the paper: up to 1.89 on l_shape, 1.70 on
-    the second of two_boxes, long_wall never back in 80 s)."""
+    """Measured 1.005 .. 1.04 from the hit and 1.09 .. 1.18 from the command (the paper's fixed
+    theta_esc: up to 1.89 on l_shape, 1.70 on the second of two_boxes, long_wall never back in
+    80 s; entering u_trap 1.51 from the command)."""
     result = run(name, planner)
     sc = scenario(name)
     world = to_world(sc)
@@ -90,13 +92,15 @@ def test_avoidance_within_1_3_of_the_shortest_l_safe_path(name: str, planner: st
     for enc in encounters(result.records):
         t0, t1 = enc.hit.t_s, enc.back.t_s
         assert all(not o.is_moving and not (t0 < o.appear_s <= t1) for o in sc.obstacles)
+        back = (enc.back.pose.x_m, enc.back.pose.y_m)
+        polygons = world.polygons_at(t0)
         best = shortest_path_m(
-            (enc.hit.pose.x_m, enc.hit.pose.y_m),
-            (enc.back.pose.x_m, enc.back.pose.y_m),
-            world.polygons_at(t0),
-            clearance_m_=l_safe,
+            (enc.hit.pose.x_m, enc.hit.pose.y_m), back, polygons, clearance_m_=l_safe
         )
         assert enc.path_m <= MAX_RATIO * best, (t0, enc.path_m, best)
+        start = (enc.command.pose.x_m, enc.command.pose.y_m)
+        best = shortest_path_m(start, back, polygons, clearance_m_=l_safe)
+        assert enc.from_command_m <= MAX_RATIO * best, (enc.command.t_s, enc.from_command_m, best)
 
 
 def _events(records: list, prefix: str) -> list[tuple[float, str]]:
@@ -142,14 +146,20 @@ def test_moving_box_is_passed_behind(planner: str) -> None:
 
 
 @pytest.mark.parametrize("planner", PLANNERS)
-def test_u_trap_is_left_along_its_outline_without_a_switch(planner: str) -> None:
-    """Inside a U that opens toward the robot, following the outline out is the way: no trap
-    is declared (the direction turns by about pi, the robot never comes back to the hit)."""
+def test_u_trap_is_not_entered(planner: str) -> None:
+    """A U that opens toward the robot: its mouth (x = 1.8 m, y -0.8 .. 0.8 m between the arms'
+    inner faces) is closed for the planner, so the encounter starts l_safe before it and the
+    robot goes round the outside, never between the arms."""
     records = run("u_trap", planner).records
+    pockets = _events(records, "pocket ahead")
+    assert len(pockets) == 1 and pockets[0][0] < 1.0  # seen from the start, 1.8 m away
+    hit = next(r for r in records if r.pattern is not Pattern.COMPLIANT)
+    assert hit.pose.x_m == pytest.approx(1.8 - 0.55, abs=0.1)
+    inside = [r for r in records if 1.8 < r.pose.x_m < 3.0 and abs(r.pose.y_m) < 0.8]
+    assert not inside
     assert not _events(records, "boxed in")
     reasons = {r.escape.reason for r in records if r.escape is not None}
     assert reasons == {SideReason.TIE}  # symmetric: the paper's side, kept to the end
-    assert max(abs(r.pose.y_m) for r in records) > 1.0 + 0.5  # went round the outside
 
 
 @pytest.mark.parametrize("planner", PLANNERS)

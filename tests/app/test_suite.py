@@ -14,7 +14,7 @@ import pytest
 from app.errors import UserError
 from app.recording.reader import Recording
 from app.replay import replay_recording
-from app.scenario import SCENARIO_DIR
+from app.scenario import SCENARIO_DIR, builtin_scenarios
 from app.suite import (
     COMBINATIONS,
     Progress,
@@ -23,6 +23,7 @@ from app.suite import (
     selected_combinations,
 )
 from core.ntbug import Planner, Variant
+from tests.app import sim_runs
 
 
 @pytest.fixture(scope="module")
@@ -129,3 +130,45 @@ def test_progress_bar_lines_when_not_a_terminal() -> None:
     lines = stream.getvalue().splitlines()
     assert [line.split()[0] for line in lines] == ["[##--]", "[####]"]
     assert [line.split()[1] for line in lines] == ["1/2", "2/2"]
+
+
+COMMITTED = Path(__file__).resolve().parents[2] / "static" / "suite"
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+
+def _committed_rows() -> list[dict[str, str]]:
+    with (COMMITTED / "suite.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_committed_suite_covers_every_builtin_scenario_and_combination() -> None:
+    rows = _committed_rows()
+    got = sorted((r["scenario"], r["planner"], r["variant"]) for r in rows)
+    want = sorted((name, p.value, v.value) for name in builtin_scenarios() for p, v in COMBINATIONS)
+    assert got == want
+    for r in rows:
+        figures = COMMITTED / r["scenario"] / f"{r['planner']}-{r['variant']}"
+        assert (figures / "overview.png").is_file()
+
+
+@pytest.mark.parametrize("row", _committed_rows(), ids=lambda r: "-".join(list(r.values())[:3]))
+def test_committed_suite_agrees_with_a_fresh_run(row: dict[str, str]) -> None:
+    """The qualitative columns of static/suite/suite.csv against a fresh run on the same seed.
+    The literal variant's chattering outcome depends on the host's last floating-point bits
+    (README: "What the literal variant does"), so only "collided" is compared for it."""
+    fresh = sim_runs.run(row["scenario"], row["planner"], row["variant"]).summary
+    assert str(fresh["collided"]) == row["collided"]
+    if row["variant"] == Variant.ROBUST.value:
+        assert str(fresh["returned_to_line"]) == row["returned_to_line"]
+        assert str(fresh["final_pattern"]) == row["final_pattern"]
+
+
+def test_readme_experiment_rows_are_the_committed_suite_rows() -> None:
+    """Every row of the README's table of the paper's experiments is a row of suite.md."""
+    suite = set((COMMITTED / "suite.md").read_text().splitlines())
+    section = README.read_text().split("## The paper's experiments, reproduced")[1]
+    section = section.split("\n## ")[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line]
+    rows = [line for line in rows if not line.startswith("| scenario ")]
+    assert len(rows) == 12  # l_shape, concave, static_dynamic x 4
+    assert [line for line in rows if line not in suite] == []

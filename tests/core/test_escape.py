@@ -17,6 +17,7 @@ from core.escape import (
     estimate_sides,
     lateral_motion_mps,
     obstacle_cluster,
+    pocket_mouth,
 )
 
 L = 0.5
@@ -186,3 +187,68 @@ def test_history_gives_the_newest_snapshot_old_enough() -> None:
     assert view.past_points_xy_m is not None and view.past_points_xy_m[0, 0] == pytest.approx(0.3)
     assert view.past_age_s == pytest.approx(0.4)
     assert h.view(0.7, np.zeros((0, 2)), age_s=5.0).past_points_xy_m is None
+
+
+def _u_cells(arm_from_x: float = 1.8, back_x: float = 3.0, half_inner: float = 0.8) -> np.ndarray:
+    """The inner faces of a U opening toward -x: arms along y = +-half_inner from arm_from_x to
+    back_x, the back wall at x = back_x, cells every 0.025 m."""
+    xs = np.arange(arm_from_x, back_x + 1e-9, 0.025)
+    ys = np.arange(-half_inner, half_inner + 1e-9, 0.025)
+    return np.vstack(
+        (
+            np.column_stack((xs, np.full(xs.size, half_inner))),
+            np.column_stack((xs, np.full(xs.size, -half_inner))),
+            np.column_stack((np.full(ys.size, back_x), ys)),
+        )
+    )
+
+
+POCKET = {
+    "theta_mode_rad": 0.0,
+    "safe_distance_m": 0.55,
+    "half_width_m": 1.1,
+    "lookahead_m": 3.5,
+    "step_m": 0.05,
+}
+
+
+def test_pocket_mouth_closes_a_u_that_opens_toward_the_robot() -> None:
+    mouth = pocket_mouth(_u_cells(), robot_xy_m=(0.0, 0.0), line_xy_m=(0.0, 0.0), **POCKET)
+    assert mouth is not None
+    # Across at the arms' first bin (x = 1.8 m), from one inner face to the other.
+    np.testing.assert_allclose(mouth[:, 0], 1.8, atol=1e-9)
+    assert mouth[0, 1] == pytest.approx(-0.8) and mouth[-1, 1] == pytest.approx(0.8, abs=0.05)
+    assert np.all(np.diff(mouth[:, 1]) == pytest.approx(0.05))
+    # The same U along theta_mode = pi/2 (rotated): the same mouth, rotated.
+    cells = _u_cells()
+    rotated = np.column_stack((-cells[:, 1], cells[:, 0]))
+    kw = {**POCKET, "theta_mode_rad": math.pi / 2}
+    turned = pocket_mouth(rotated, robot_xy_m=(0.0, 0.0), line_xy_m=(0.0, 0.0), **kw)
+    assert turned is not None
+    np.testing.assert_allclose(turned[:, 1], 1.8, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("cells", "robot_x"),
+    [
+        (_u_cells(), 2.0),  # inside the U already: its walls reach back past the robot
+        (_u_cells(half_inner=1.3), 0.0),  # wider than half_width_m: not a pocket
+        (_u_cells()[_u_cells()[:, 1] < 0.5], 0.0),  # one arm only (an L): not a pocket
+        (wall(1.0, 1.0, 2.0), 0.0),  # nothing across the corridor
+    ],
+)
+def test_no_pocket(cells: np.ndarray, robot_x: float) -> None:
+    assert pocket_mouth(cells, robot_xy_m=(robot_x, 0.0), line_xy_m=(0.0, 0.0), **POCKET) is None
+
+
+def test_a_gap_the_robot_could_leave_through_is_not_a_pocket() -> None:
+    """The upper arm has a 1.2 m gap (x 1.9 .. 3.1 of a U 2.7 m deep): wider than
+    2 (l_safe - step) = 1.0 m, so the walled stretch starts after it; a 0.5 m gap is bridged."""
+    deep = _u_cells(back_x=4.5)
+    far = {**POCKET, "lookahead_m": 5.0}
+    gap = (deep[:, 1] > 0.7) & (deep[:, 0] > 1.9) & (deep[:, 0] < 3.1)
+    mouth = pocket_mouth(deep[~gap], robot_xy_m=(0.0, 0.0), line_xy_m=(0.0, 0.0), **far)
+    assert mouth is not None and mouth[0, 0] == pytest.approx(3.1, abs=0.05)
+    small = (deep[:, 1] > 0.7) & (deep[:, 0] > 2.2) & (deep[:, 0] < 2.7)
+    mouth = pocket_mouth(deep[~small], robot_xy_m=(0.0, 0.0), line_xy_m=(0.0, 0.0), **far)
+    assert mouth is not None and mouth[0, 0] == pytest.approx(1.8)
