@@ -24,8 +24,8 @@ or go backwards.
 
 On a disconnection event, a lost port, or no EMG for stall_timeout_s on a link that still looks
 up (a hung armband or dongle), the driver stops producing (the loop sees the source go stale and
-the safety stage stops the robot), and the reader thread retries with back-off (0.2 s doubling
-to 2 s); stats() shows the state, the last error and the next attempt.
+the safety stage stops the robot), and the reader thread retries with back-off
+(`hardware.device.Backoff`); stats() shows the state, the last error and the next attempt.
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ import numpy as np
 import serial
 
 from core.types import EmgChunk, GestureEvent, GestureOrigin
+from hardware.device import Backoff, Driver, LinkStats
 from hardware.myo import bgapi, myohw
 from hardware.myo.bgapi import Command, Event, Packet
 from hardware.port import PORT_ERRORS
@@ -99,27 +100,6 @@ class LinkState(enum.Enum):
     CONNECTING = "connecting"
     STREAMING = "streaming"
     RECONNECTING = "reconnecting"
-
-
-@dataclass(frozen=True, slots=True)
-class ReconnectBackoff:
-    """Delay before reconnect attempt k (0-based): min(initial_s * 2**k, max_s)."""
-
-    initial_s: float = 0.2
-    max_s: float = 2.0
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.initial_s) and self.initial_s > 0.0):
-            raise ValueError(f"initial_s must be finite and > 0, got {self.initial_s}")
-        if not (math.isfinite(self.max_s) and self.max_s >= self.initial_s):
-            raise ValueError(
-                f"max_s must be finite and >= initial_s ({self.initial_s}), got {self.max_s}"
-            )
-
-    def delay_s(self, attempt: int) -> float:
-        if attempt < 0:
-            raise ValueError(f"attempt must be >= 0, got {attempt}")
-        return min(self.initial_s * 2.0 ** min(attempt, 60), self.max_s)
 
 
 class EmgSequenceTracker:
@@ -204,8 +184,9 @@ class EmgSequenceTracker:
 
 
 @dataclass(frozen=True, slots=True)
-class MyoStats:
-    """A snapshot for the console. Counts are over the driver's life (all sessions)."""
+class MyoStats(LinkStats):
+    """A snapshot for the console. Counts are over the driver's life (all sessions); connected
+    means STREAMING."""
 
     state: LinkState
     mac: str | None
@@ -225,11 +206,7 @@ class MyoStats:
     """Well-framed packets whose payload did not parse."""
     overruns: int
     """Notifications discarded because nobody called read_emg for buffer_s."""
-    reconnects: int
     vibrations: int
-    last_error: str | None
-    next_retry_s: float | None
-    """Loop-clock time of the next reconnect attempt while RECONNECTING."""
 
     @property
     def samples(self) -> int:
@@ -243,12 +220,11 @@ class _Counters:
     poses: int = 0
     malformed: int = 0
     overruns: int = 0
-    reconnects: int = 0
     vibrations: int = 0
     tracker: EmgSequenceTracker = field(default_factory=EmgSequenceTracker)
 
 
-class MyoDriver:
+class MyoDriver(Driver):
     """EmgSource and GestureSource for one Myo on one BLED112.
 
     port_url: the dongle's serial port (e.g. /dev/ttyACM0, or an emulator's pty / symlink);
@@ -269,7 +245,7 @@ class MyoDriver:
         clock: Callable[[], float] = time.monotonic,
         timeout_s: float = 5.0,
         stall_timeout_s: float = 2.0,
-        backoff: ReconnectBackoff | None = None,
+        backoff: Backoff | None = None,
         buffer_s: float = 10.0,
         baudrate: int = 115200,
         name: str | None = None,
@@ -280,30 +256,28 @@ class MyoDriver:
             raise ValueError(f"stall_timeout_s must be finite and > 0, got {stall_timeout_s}")
         if not (math.isfinite(buffer_s) and buffer_s > 0.0):
             raise ValueError(f"buffer_s must be finite and > 0, got {buffer_s}")
+        super().__init__(
+            name if name is not None else f"myo-{role.value}",
+            clock=clock,
+            backoff=backoff if backoff is not None else Backoff(),
+        )
         self.port_url = port_url
         self.role = role
-        self.name = name if name is not None else f"myo-{role.value}"
         self._want_addr = bgapi.mac_to_bd_addr(mac) if mac is not None else None
-        self._clock = clock
         self.timeout_s = float(timeout_s)
         self.stall_timeout_s = float(stall_timeout_s)
         self._last_emg_mono_s = 0.0
         """time.monotonic() of the newest EMG notification (the stall watchdog's clock)."""
-        self.backoff = backoff if backoff is not None else ReconnectBackoff()
         self._baudrate = baudrate
 
         self._port: serial.Serial | None = None
         self._decoder = bgapi.BgapiDecoder(bgapi.Direction.FROM_DONGLE)
         self._pending: deque[tuple[Packet, float]] = deque()
         self._write_lock = threading.Lock()
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
 
         capacity = max(1, round(buffer_s / NOTIFICATION_PERIOD_S))
         self._emg: deque[tuple[float, bytes]] = deque(maxlen=capacity)
         self._gestures: list[GestureEvent] = []
-        self._last_sample_s: float | None = None
         self._last_notification_s = -math.inf
         self._last_stamp_s = -math.inf
         self._last_emitted_s = -math.inf
@@ -313,13 +287,11 @@ class MyoDriver:
         self._arm = myohw.Arm.UNKNOWN
         self._synced = False
         self._state = LinkState.CLOSED
-        self._last_error: str | None = None
-        self._next_retry_s: float | None = None
         self._count = _Counters()
 
     # --- public API -------------------------------------------------------------------------
 
-    def open(self) -> None:
+    def _open_device(self) -> None:
         """Connect (scan, connect, configure, subscribe) and start the reader thread."""
         if self._thread is not None:
             raise MyoError(f"{self.name}: already open on {self.port_url}")
@@ -334,15 +306,11 @@ class MyoDriver:
             if isinstance(err, MyoError):
                 raise
             raise MyoError(f"{self.name}: cannot set up the Myo on {self.port_url}: {err}") from err
-        self._thread = threading.Thread(target=self._run, name=f"{self.name}-reader", daemon=True)
-        self._thread.start()
+        self._start_reader(self._run)
 
-    def close(self) -> None:
+    def _close_device(self) -> None:
         """Stop the reader thread, disconnect the armband and release the port. Idempotent."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0 * self.timeout_s)
-            self._thread = None
+        self._stop_reader(timeout_s=2.0 * self.timeout_s)
         if self._port is not None and self._conn is not None:
             conn = self._conn
             try:
@@ -358,17 +326,6 @@ class MyoDriver:
         self._conn = None
         self._close_port()
         self._set_state(LinkState.CLOSED)
-
-    def __enter__(self) -> MyoDriver:
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def last_sample_s(self) -> float | None:
-        with self._lock:
-            return self._last_sample_s
 
     def read_emg(self, now_s: float) -> EmgChunk:
         """All EMG since the previous call: stamps (n,) float64 loop-clock seconds, non-decreasing;
@@ -420,6 +377,10 @@ class MyoDriver:
             received = c.notifications
             total = received + lost
             return MyoStats(
+                connected=self._state is LinkState.STREAMING,
+                reconnects=self._reconnects,
+                last_error=self._last_error,
+                next_retry_s=self._reconnect.next_attempt_s,
                 state=self._state,
                 mac=self._mac,
                 firmware=self._firmware,
@@ -432,10 +393,7 @@ class MyoDriver:
                 decoder_errors=self._decoder.errors,
                 malformed=c.malformed,
                 overruns=c.overruns,
-                reconnects=c.reconnects,
                 vibrations=c.vibrations,
-                last_error=self._last_error,
-                next_retry_s=self._next_retry_s,
             )
 
     @property
@@ -634,7 +592,7 @@ class MyoDriver:
             self._mac = mac
             self._firmware = firmware
             self._state = LinkState.STREAMING
-            self._next_retry_s = None
+            self._reconnect.succeeded()
 
     def _scan(self) -> bgapi.ScanResponse:
         rsp = self._command(bgapi.gap_discover(), Command.GAP_DISCOVER, "gap_discover")
@@ -816,7 +774,6 @@ class MyoDriver:
             self._synced = False
 
     def _run(self) -> None:
-        attempt = 0
         while not self._stop.is_set():
             if self._state is LinkState.STREAMING:
                 try:
@@ -836,9 +793,8 @@ class MyoDriver:
                 except Exception as err:  # a bug must not kill the thread silently
                     self._lose(f"internal error in the reader: {err!r}")
                 continue
-            delay = self.backoff.delay_s(attempt)
             with self._lock:
-                self._next_retry_s = self._clock() + delay
+                delay = self._reconnect.schedule()
             if self._stop.wait(delay):
                 break
             try:
@@ -849,16 +805,15 @@ class MyoDriver:
                 break
             except (MyoError, _LinkLost) as err:
                 self._lose(str(err))
-                attempt += 1
+                self._reconnect.failed()
             except PORT_ERRORS as err:
                 self._lose(f"cannot reopen {self.port_url}: {err}")
                 self._close_port()
-                attempt += 1
+                self._reconnect.failed()
             except Exception as err:
                 self._lose(f"internal error while reconnecting: {err!r}")
                 self._close_port()
-                attempt += 1
+                self._reconnect.failed()
             else:
-                attempt = 0
                 with self._lock:
-                    self._count.reconnects += 1
+                    self._reconnects += 1

@@ -15,13 +15,9 @@ reopen a new one behind the same symlink) and garbage bytes on the line.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
-import os
-import select
 import struct
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -31,9 +27,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.types import Gesture
+from hardware.emulation import PtyEmulator, serve_until_interrupted
 from hardware.myo import bgapi, myohw
 from hardware.myo.bgapi import Command, Event, Packet
-from hardware.ptyutil import PtyPair, open_pty_pair
 
 EmgProvider = Callable[[int], NDArray[np.integer]]
 """n -> (n, 8) raw samples in -128..127."""
@@ -107,10 +103,12 @@ def parse_pose_script(text: str) -> list[ScheduledPose]:
     return sorted(out, key=lambda s: s.t_s)
 
 
-class MyoEmulator:
+class MyoEmulator(PtyEmulator):
     """emg_provider: a CSV path or a callable n -> (n, 8) ints; mac: the armband's address;
     pose_script: [(t_s, pose)] after classifier subscription; firmware: (major, minor, patch,
-    hardware_rev) served at handle 0x17. start() -> the path to open; stop()."""
+    hardware_rev) served at handle 0x17; link_path: also keep this symlink pointing at the pty
+    (kept across unplug / replug, as udev's by-id links are). start() -> the path to open;
+    stop()."""
 
     def __init__(
         self,
@@ -122,7 +120,9 @@ class MyoEmulator:
         name: str = "Myo",
         rssi_dbm: int = -55,
         advertise_period_s: float = 0.02,
+        link_path: str | Path | None = None,
     ) -> None:
+        super().__init__(thread_name="myo-emulator", link_path=link_path, unplugged_poll_s=_POLL_S)
         if isinstance(emg_provider, (str, Path)):
             emg_provider = CsvEmgProvider(emg_provider)
         if not (math.isfinite(advertise_period_s) and advertise_period_s > 0.0):
@@ -141,11 +141,6 @@ class MyoEmulator:
         self._rssi = rssi_dbm
         self._adv_period_s = advertise_period_s
 
-        self._lock = threading.RLock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._pty: PtyPair | None = None
-        self._link_path: Path | None = None
         self._decoder = bgapi.BgapiDecoder(bgapi.Direction.TO_DONGLE)
         self._out = bytearray()
         self._timers: list[tuple[float, bytes]] = []
@@ -178,39 +173,11 @@ class MyoEmulator:
     # --- lifecycle --------------------------------------------------------------------------
 
     def start(self, link_path: str | Path | None = None) -> str:
-        """Open the pty and serve it; returns the slave path, or link_path made a symlink to it
-        (kept pointing at the current pty across unplug / replug, as udev's by-id links are)."""
-        if self._thread is not None:
-            raise RuntimeError("emulator already started")
-        self._link_path = Path(link_path) if link_path is not None else None
-        path = self._plug()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="myo-emulator", daemon=True)
-        self._thread.start()
-        return path
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        with self._lock:
-            self._unplug_locked()
-
-    @property
-    def path(self) -> str | None:
-        """What a driver should open right now (None while unplugged)."""
-        with self._lock:
-            if self._pty is None:
-                return None
-            return str(self._link_path) if self._link_path is not None else self._pty.slave_path
-
-    def __enter__(self) -> MyoEmulator:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+        """Open the pty and serve it; returns the slave path, or link_path (if given here or to
+        the constructor) made a symlink to it."""
+        if link_path is not None and self._thread is None:
+            self._endpoint.link_path = str(link_path)
+        return super().start()
 
     # --- fault hooks and controls ----------------------------------------------------------
 
@@ -250,13 +217,13 @@ class MyoEmulator:
     def unplug(self) -> None:
         """Pull the dongle: the pty closes (the driver's reads fail) and the link disappears."""
         with self._lock:
-            self._unplug_locked()
+            self._unplug()
 
     def replug(self) -> str:
         """Plug the dongle back in: a fresh dongle state on a new pty (same link path)."""
         with self._lock:
-            if self._pty is not None:
-                return self.path or ""
+            if self._endpoint.path is not None:
+                return self._endpoint.path
             return self._plug()
 
     def inject_garbage(self, data: bytes) -> None:
@@ -288,29 +255,14 @@ class MyoEmulator:
     # --- pty --------------------------------------------------------------------------------
 
     def _plug(self) -> str:
-        pty = open_pty_pair()
-        os.set_blocking(pty.master_fd, False)
-        self._pty = pty
         self._decoder.reset()
         self._out.clear()
         self._timers.clear()
         self._reset_radio()
-        if self._link_path is None:
-            return pty.slave_path
-        tmp = self._link_path.with_name(self._link_path.name + ".tmp")
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        tmp.symlink_to(pty.slave_path)
-        tmp.replace(self._link_path)
-        return str(self._link_path)
+        return self._endpoint.plug()
 
-    def _unplug_locked(self) -> None:
-        if self._link_path is not None:
-            with contextlib.suppress(FileNotFoundError):
-                self._link_path.unlink()
-        if self._pty is not None:
-            self._pty.close()
-            self._pty = None
+    def _unplug(self) -> None:
+        self._endpoint.unplug()
         self._reset_radio()
 
     # --- radio / GATT state -----------------------------------------------------------------
@@ -352,28 +304,14 @@ class MyoEmulator:
 
     # --- the serving thread -----------------------------------------------------------------
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            with self._lock:
-                fd = self._pty.master_fd if self._pty is not None else None
-            if fd is None:
-                time.sleep(_POLL_S)
-                continue
-            try:
-                ready, _, _ = select.select([fd], [], [], self._wait_s())
-                data = os.read(fd, 4096) if ready else b""
-            except (OSError, ValueError):
-                data = b""
-            with self._lock:
-                if self._pty is None or self._pty.master_fd != fd:
-                    continue
-                if data:
-                    before = self._decoder.errors
-                    for p in self._decoder.feed(data):
-                        self._on_command(p)
-                    self.decoder_errors += self._decoder.errors - before
-                self._tick(time.monotonic())
-                self._flush(fd)
+    def _serve_step(self, data: bytes) -> None:
+        if data:
+            before = self._decoder.errors
+            for p in self._decoder.feed(data):
+                self._on_command(p)
+            self.decoder_errors += self._decoder.errors - before
+        self._tick(time.monotonic())
+        self._flush()
 
     def _wait_s(self) -> float:
         with self._lock:
@@ -387,13 +325,11 @@ class MyoEmulator:
             )
             return max(0.0, due - now)
 
-    def _flush(self, fd: int) -> None:
+    def _flush(self) -> None:
         if not self._out:
             return
         try:
-            n = os.write(fd, self._out)
-        except BlockingIOError:
-            n = 0
+            n = self._endpoint.write(bytes(self._out))
         except OSError:
             n = len(self._out)
         if n < len(self._out):
@@ -720,17 +656,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         provider = _generator_provider(
             seed=args.seed, effort=args.effort, gesture=lambda: holder[0].current_gesture()
         )
-    emulator = MyoEmulator(provider, mac=args.mac, pose_script=[(s.t_s, s.pose) for s in script])
+    emulator = MyoEmulator(
+        provider,
+        mac=args.mac,
+        pose_script=[(s.t_s, s.pose) for s in script],
+        link_path=args.link,
+    )
     holder.append(emulator)
-    path = emulator.start(args.link)
-    print(path, flush=True)
-    try:
-        threading.Event().wait()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emulator.stop()
-    return 0
+    return serve_until_interrupted([emulator], sys.stdout)
 
 
 if __name__ == "__main__":

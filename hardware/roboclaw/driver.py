@@ -12,8 +12,7 @@ command 37 per controller, ack checked, bounded retries. read_odometry: commands
 encoder counters) for the four wheels; the count changes since the previous read -> forward
 kinematics -> the body displacement, applied as constant-twist SE(2) motion (heading included).
 Counting wheel rotation instead of multiplying sampled speeds by the time between reads keeps
-the pose right however late or irregular the reads are (a loaded machine, a slow tick): speeds x
-gaps lost 1.4 m over 7 m of driving under load, counts lose nothing on a straight line. The
+the pose right however late or irregular the reads are (a loaded machine, a slow tick). The
 counters are 32-bit and wrap; a change larger than max_wheel_radps allows over the interval
 (a controller reset, a glitch) is not integrated: the read returns None, the driver re-bases
 on the new counts (the wheel motion over that interval is lost; a reset counter is followed at
@@ -25,7 +24,7 @@ Fail-safe: open() sets each controller's serial timeout (command 14), so the bas
 itself if this program dies; close(), stop() and any failure inside write/read send zeros.
 Nothing raises out of write_twist / read_odometry: failures are counted in `stats`; the loop
 sees stale odometry. If the port vanishes, or calls fail _FAILURES_BEFORE_RECONNECT times in a
-row, the driver reconnects with back-off (0.2 s doubling to 2 s) from inside the next calls,
+row, the driver reconnects with back-off (`hardware.device.Backoff`) from inside the next calls,
 re-running the open sequence (and returns at once in between).
 
 A call must not hold the loop up for many periods when a controller is silent: each attempt
@@ -53,6 +52,7 @@ from numpy.typing import ArrayLike, NDArray
 from core.angles import wrap
 from core.kinematics import MecanumGeometry, twist_from_wheel_speeds, wheel_speeds_from_twist
 from core.types import Odometry, Pose2D, Twist2D
+from hardware.device import Backoff, Driver, LinkStats
 from hardware.port import PORT_ERRORS
 from hardware.roboclaw.codec import (
     ADDRESS_MAX,
@@ -99,8 +99,7 @@ class RoboClawConfig:
     reply_timeout_s: float = 0.02
     motor_signs: tuple[int, int, int, int] = (1, 1, 1, 1)  # FL, FR, RL, RR
     max_wheel_radps: float = 60.0  # a faster count change is a glitch, not motion
-    backoff_min_s: float = 0.2
-    backoff_max_s: float = 2.0
+    backoff: Backoff = field(default_factory=Backoff)
 
     def __post_init__(self) -> None:
         if not self.port_url:
@@ -129,23 +128,16 @@ class RoboClawConfig:
             raise ValueError(
                 f"RoboClawConfig.max_wheel_radps={self.max_wheel_radps}: must be in (0, 1000]"
             )
-        for name in ("reply_timeout_s", "backoff_min_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0.0 < value <= 10.0):
-                raise ValueError(f"RoboClawConfig.{name}={value}: must be in (0, 10] s")
-        if not self.backoff_min_s <= self.backoff_max_s <= 60.0:
+        if not (math.isfinite(self.reply_timeout_s) and 0.0 < self.reply_timeout_s <= 10.0):
             raise ValueError(
-                f"RoboClawConfig.backoff_max_s={self.backoff_max_s}: must be in "
-                f"[backoff_min_s={self.backoff_min_s}, 60] s"
+                f"RoboClawConfig.reply_timeout_s={self.reply_timeout_s}: must be in (0, 10] s"
             )
         if len(self.motor_signs) != 4 or any(s not in (1, -1) for s in self.motor_signs):
             raise ValueError(f"RoboClawConfig.motor_signs={self.motor_signs}: four of +1 / -1")
 
 
 @dataclass(frozen=True, slots=True)
-class RoboClawStats:
-    connected: bool
-    reconnects: int
+class RoboClawStats(LinkStats):
     transactions: int
     retries: int
     no_replies: int
@@ -157,7 +149,6 @@ class RoboClawStats:
     other_errors: int
     zero_speed_attempts: int
     encoder_jumps: int  # reads whose count change was implausible (not integrated)
-    last_error: str | None
 
 
 def counts_per_s_from_twist(
@@ -339,7 +330,7 @@ class RoboClawBus:
         self.last_problem = str(err)
 
 
-class RoboClawBase:
+class RoboClawBase(Driver):
     """Four mecanum wheels on two RoboClaws as a Base. The constructor touches no hardware.
 
     clock: used for the reconnect back-off; odometry is stamped with the loop's now_s (the
@@ -374,57 +365,38 @@ class RoboClawBase:
             reply_timeout_s=reply_timeout_s,
             motor_signs=motor_signs,
         )
-        self.name = name
-        self._clock = clock
+        super().__init__(name, clock=clock, backoff=self.config.backoff)
         self._bus: RoboClawBus | None = None
-        self._opened = False
         self._firmware: dict[int, str] = {}
         self._pose = Pose2D(0.0, 0.0, 0.0)
         # the last read (a rejected one re-bases too): raw counts, WheelIndex order; loop time
         self._last_read: tuple[NDArray[np.int64], float] | None = None
-        self._last_sample_s: float | None = None
         self._encoder_jumps = 0
-        self._next_attempt_s = 0.0
-        self._backoff_s = self.config.backoff_min_s
         self._consecutive_failures = 0
-        self._reconnects = 0
         self._failed_writes = 0
         self._failed_reads = 0
         self._port_errors = 0
         self._other_errors = 0
         self._zero_attempts = 0
-        self._last_error: str | None = None
         # Totals of buses that were closed (a reconnect starts a new bus).
         self._past = dict.fromkeys(_BUS_COUNTERS, 0)
 
     # --- Device -------------------------------------------------------------------------------
-    def open(self) -> None:
+    def _open_device(self) -> None:
         """Connect, check both controllers answer, set their serial timeout, zero the wheels.
         Raises RoboClawError naming the port and address on any failure."""
         if self._bus is not None:
             return
         self._bus = self._connect()
-        self._opened = True
-        self._backoff_s = self.config.backoff_min_s
+        self._reconnect.succeeded()
 
-    def close(self) -> None:
+    def _close_device(self) -> None:
         """Zero speeds (best effort), then release the port."""
-        self._opened = False
         bus, self._bus = self._bus, None
         if bus is not None:
             with contextlib.suppress(Exception):
                 self._send_zero(bus)
             self._retire(bus)
-
-    def __enter__(self) -> RoboClawBase:
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def last_sample_s(self) -> float | None:
-        return self._last_sample_s
 
     def firmware(self) -> dict[int, str]:
         """Firmware version text per address, from the last open sequence."""
@@ -445,6 +417,8 @@ class RoboClawBase:
         return RoboClawStats(
             connected=bus is not None,
             reconnects=self._reconnects,
+            last_error=self._last_error,
+            next_retry_s=None if bus is not None else self._reconnect.next_attempt_s,
             transactions=self._past["transactions"] + live["transactions"],
             retries=self._past["retries"] + live["retries"],
             no_replies=self._past["no_replies"] + live["no_replies"],
@@ -456,7 +430,6 @@ class RoboClawBase:
             other_errors=self._other_errors,
             zero_speed_attempts=self._zero_attempts,
             encoder_jumps=self._encoder_jumps,
-            last_error=self._last_error,
         )
 
     # --- Base ---------------------------------------------------------------------------------
@@ -546,7 +519,7 @@ class RoboClawBase:
             limit = plausible_count_change(cfg.max_wheel_radps, cfg.counts_per_rev, dt_s)
             if np.any(np.abs(delta) > limit):
                 self._encoder_jumps += 1
-                self._last_error = (
+                self._note_error(
                     f"RoboClaw on {cfg.port_url}: encoder change {delta.tolist()} counts "
                     f"in {dt_s * 1e3:.0f} ms exceeds {limit:.0f} (max_wheel_radps "
                     f"{cfg.max_wheel_radps:g}): not integrated, re-based"
@@ -629,7 +602,7 @@ class RoboClawBase:
 
     def _fail(self, bus: RoboClawBus, message: str) -> None:
         """A failed call: note it, try zero speeds, reconnect if failures persist."""
-        self._last_error = message
+        self._note_error(message)
         self._consecutive_failures += 1
         try:
             self._send_zero(bus)
@@ -641,14 +614,14 @@ class RoboClawBase:
 
     def _port_lost(self, bus: RoboClawBus, err: BaseException) -> None:
         self._port_errors += 1
-        self._last_error = f"port lost: {type(err).__name__}: {err}"
+        self._note_error(f"port lost: {type(err).__name__}: {err}")
         self._drop(bus)
 
     def _drop(self, bus: RoboClawBus) -> None:
         if self._bus is bus:
             self._bus = None
         self._retire(bus)
-        self._next_attempt_s = self._clock() + self._backoff_s
+        self._reconnect.schedule()
 
     def _retire(self, bus: RoboClawBus) -> None:
         for key in self._past:
@@ -660,17 +633,17 @@ class RoboClawBase:
 
     def _usable_bus(self) -> RoboClawBus | None:
         """The live bus, reconnecting (at most once per back-off period) if it was lost."""
-        if self._bus is not None or not self._opened:
+        if self._bus is not None or not self.is_open:
             return self._bus
-        if self._clock() < self._next_attempt_s:
+        if not self._reconnect.due():
             return None
         try:
             self._bus = self._connect()
         except RoboClawError as err:
-            self._last_error = str(err)
-            self._backoff_s = min(2.0 * self._backoff_s, self.config.backoff_max_s)
-            self._next_attempt_s = self._clock() + self._backoff_s
+            self._note_error(str(err))
+            self._reconnect.failed()
+            self._reconnect.schedule()
             return None
         self._reconnects += 1
-        self._backoff_s = self.config.backoff_min_s
+        self._reconnect.succeeded()
         return self._bus

@@ -15,9 +15,8 @@ ack and no read replies), corrupt_replies (read replies with a wrong CRC), jumpy
 (encoder count reads off by a random jump, as from a bad encoder or a noisy line), unplug /
 replug. `wheel_counts` is the wheels' physical rotation in counts: it never resets (a power
 cycle or command 20 resets only the controller's counter) and the HIL world moves the robot by
-it. Unplugged, the controllers
-keep power (a battery-fed RoboClaw on a pulled USB cable): their serial timeout still stops them.
-`main(argv)` serves until Ctrl-C (wired by the lead into `semg emulate roboclaw`).
+it. Unplugged, the controllers keep power (a battery-fed RoboClaw on a pulled USB cable): their
+serial timeout still stops them. `main(argv)` is `semg emulate roboclaw`: it serves until Ctrl-C.
 """
 
 from __future__ import annotations
@@ -25,18 +24,15 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
-import os
 import random
-import select
 import struct
 import sys
-import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from hardware.ptyutil import PtyPair, open_pty_pair
+from hardware.emulation import PtyEmulator, serve_until_interrupted
 from hardware.roboclaw.codec import (
     ACK,
     ADDRESS_MAX,
@@ -67,7 +63,7 @@ class _Controller:
     timeout_stops: int = 0
 
 
-class RoboClawEmulator:
+class RoboClawEmulator(PtyEmulator):
     """RoboClaws at `addresses` on one pty. `start()` -> the path to open; `stop()` ends it.
 
     `packets` counts the well-formed packets each controller received, keyed by (address,
@@ -90,15 +86,13 @@ class RoboClawEmulator:
                 raise ValueError(f"address 0x{a:X}: must be in [0x80, 0x87]")
         if not (math.isfinite(counts_per_rev) and counts_per_rev > 0.0):
             raise ValueError(f"counts_per_rev={counts_per_rev}: must be > 0")
+        super().__init__(
+            thread_name="roboclaw-emulator", link_path=link_path, unplugged_poll_s=_POLL_S
+        )
         self.counts_per_rev = counts_per_rev
         self._addresses = tuple(addresses)
         self._firmware = firmware
-        self._link_path = link_path
         self._clock = clock
-        self._lock = threading.RLock()
-        self._pair: PtyPair | None = None
-        self._thread: threading.Thread | None = None
-        self._running = False
         self._parser = RequestParser()
         self._last_rx_s = 0.0
         self._absent: set[int] = set()
@@ -124,53 +118,17 @@ class RoboClawEmulator:
         self._parser = RequestParser()
 
     # --- lifecycle ------------------------------------------------------------------------
-    def start(self) -> str:
-        with self._lock:
-            path = self._plug()
-            self._running = True
-        self._thread = threading.Thread(target=self._serve, name="roboclaw-emulator", daemon=True)
-        self._thread.start()
-        return path
-
-    def stop(self) -> None:
-        with self._lock:
-            self._running = False
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        with self._lock:
-            self._unplug()
-
     def unplug(self) -> None:
-        """Close the pty (the driver's port fails) and power the controllers off."""
+        """Close the pty (the driver's port fails); the controllers keep power."""
         with self._lock:
-            self._unplug()
+            self._endpoint.unplug()
 
     def replug(self) -> str:
         """Fresh controllers (power-on state: no serial timeout) on a fresh pty."""
         with self._lock:
-            self._unplug()
+            self._endpoint.unplug()
             self._power_on()
-            return self._plug()
-
-    def _plug(self) -> str:
-        self._pair = open_pty_pair()
-        if self._link_path is None:
-            return self._pair.slave_path
-        tmp = f"{self._link_path}.tmp{os.getpid()}"
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        os.symlink(self._pair.slave_path, tmp)
-        os.replace(tmp, self._link_path)
-        return self._link_path
-
-    def _unplug(self) -> None:
-        if self._pair is not None:
-            self._pair.close()
-            self._pair = None
-        if self._link_path is not None:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self._link_path)
+            return self._endpoint.plug()
 
     # --- observation (for tests and the console) ------------------------------------------
     def speeds_counts_per_s(self, address: int) -> tuple[int, int]:
@@ -248,45 +206,24 @@ class RoboClawEmulator:
                 wheels[i] += c.speed_counts_per_s[i] * dt
         self._last_update_s = now
 
-    def _serve(self) -> None:
-        while True:
-            with self._lock:
-                if not self._running:
-                    return
-                pair = self._pair
-            if pair is None:
-                time.sleep(_POLL_S)
-                self.tick()  # unplugged, the controllers still time out
-                continue
-            try:
-                ready, _, _ = select.select([pair.master_fd], [], [], _POLL_S)
-            except (OSError, ValueError):
-                time.sleep(_POLL_S)
-                continue
-            with self._lock:
-                if self._pair is not pair:
-                    continue
-                if ready:
-                    try:
-                        data = os.read(pair.master_fd, 4096)
-                    except OSError:
-                        data = b""
-                    if data:
-                        self._last_rx_s = time.monotonic()
-                        for request in self._parser.feed(data):
-                            self._handle(request)
-                elif (
-                    self._parser.has_partial
-                    and time.monotonic() - self._last_rx_s > _PARTIAL_PACKET_TIMEOUT_S
-                ):
-                    self._parser.discard_partial()
-                self.tick()
+    def _serve_unplugged(self) -> None:
+        self.tick()  # unplugged, the controllers still time out
+
+    def _serve_step(self, data: bytes) -> None:
+        if data:
+            self._last_rx_s = time.monotonic()
+            for request in self._parser.feed(data):
+                self._handle(request)
+        elif (
+            self._parser.has_partial
+            and time.monotonic() - self._last_rx_s > _PARTIAL_PACKET_TIMEOUT_S
+        ):
+            self._parser.discard_partial()
+        self.tick()
 
     def _reply(self, data: bytes) -> None:
-        if self._pair is None:
-            return
         with contextlib.suppress(OSError):
-            os.write(self._pair.master_fd, data)
+            self._endpoint.write(data)
 
     def _handle(self, request: Request) -> None:
         address, command, payload = request.address, request.command, request.payload
@@ -355,15 +292,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     emulator = RoboClawEmulator(
         addresses=addresses, counts_per_rev=args.counts_per_rev, link_path=args.link
     )
-    print(emulator.start(), flush=True)
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emulator.stop()
-    return 0
+    return serve_until_interrupted([emulator], sys.stdout)
 
 
 if __name__ == "__main__":

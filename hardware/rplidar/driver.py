@@ -6,7 +6,8 @@ Slamtec's USB adapter, SET_MOTOR_PWM for A2-type accessory boards), SCAN. Then a
 owns the serial port: it feeds the bytes to `ScanDecoder` and keeps the newest complete
 revolutions. If the port vanishes (I/O error) or goes quiet for stall_timeout_s, the driver marks
 itself disconnected (last_sample_s stops advancing, so the loop sees the scan stale) and retries
-the whole start sequence with back-off (0.2 s doubling to 2 s). close() sends STOP and motor off.
+the whole start sequence with back-off (`hardware.device.Backoff`). close() sends STOP and motor
+off.
 
 Frames: RPLIDAR angles grow CLOCKWISE (seen from above) from the sensor's 0 mark. The robot frame
 is x forward, y left, counter-clockwise positive, so a node at clockwise angle a on a sensor
@@ -29,12 +30,13 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import serial
 
 from core.types import Scan
+from hardware.device import Backoff, Driver, LinkStats
 from hardware.port import PORT_ERRORS
 from hardware.rplidar.codec import (
     HEALTH_DESCRIPTOR,
@@ -96,8 +98,7 @@ class RplidarConfig:
     n_beams: int = 720
     range_min_m: float = 0.15
     range_max_m: float = 12.0
-    backoff_min_s: float = 0.2
-    backoff_max_s: float = 2.0
+    backoff: Backoff = field(default_factory=Backoff)
 
     def __post_init__(self) -> None:
         if not self.port_url:
@@ -110,15 +111,10 @@ class RplidarConfig:
             raise ValueError(f"RplidarConfig.mount_xy_m={self.mount_xy_m}: must be 2 finite floats")
         if not math.isfinite(self.mount_yaw_rad):
             raise ValueError(f"RplidarConfig.mount_yaw_rad={self.mount_yaw_rad}: must be finite")
-        for name in ("timeout_s", "stall_timeout_s", "backoff_min_s"):
+        for name in ("timeout_s", "stall_timeout_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 < value <= 60.0):
                 raise ValueError(f"RplidarConfig.{name}={value}: must be in (0, 60] s")
-        if not self.backoff_min_s <= self.backoff_max_s <= 60.0:
-            raise ValueError(
-                f"RplidarConfig.backoff_max_s={self.backoff_max_s}: must be in "
-                f"[backoff_min_s={self.backoff_min_s}, 60] s"
-            )
         if not 8 <= self.n_beams <= 16384:
             raise ValueError(f"RplidarConfig.n_beams={self.n_beams}: must be in [8, 16384]")
         if not 0.0 <= self.range_min_m < self.range_max_m:
@@ -129,12 +125,9 @@ class RplidarConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class RplidarStats:
-    connected: bool
-    reconnects: int
+class RplidarStats(LinkStats):
     revolutions: int
     motor_line_available: bool
-    last_error: str | None
     decoder: DecoderStats
     partial_revolutions: int = 0
 
@@ -212,7 +205,7 @@ def _await_response(
         buf += port.read(max(1, port.in_waiting))
 
 
-class RplidarDriver:
+class RplidarDriver(Driver):
     """An RPLIDAR as a ScanSource. The constructor only stores parameters; open() connects.
 
     clock: the loop's clock; scans are stamped with clock() when their revolution completes.
@@ -248,27 +241,20 @@ class RplidarDriver:
             range_min_m=range_min_m,
             range_max_m=range_max_m,
         )
-        self.name = name
-        self._clock = clock
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        super().__init__(name, clock=clock, backoff=self.config.backoff)
         self._port: serial.SerialBase | None = None
         self._decoder = ScanDecoder()
         self._queue: deque[tuple[Revolution, float]] = deque(maxlen=4)
         self._scan_ready = threading.Event()
-        self._last_sample_s: float | None = None
         self._connected = False
-        self._reconnects = 0
         self._revolutions = 0
         self._partial = 0
         self._motor_line = True
-        self._last_error: str | None = None
         self._info: DeviceInfo | None = None
         self._health: DeviceHealth | None = None
 
     # --- Device -----------------------------------------------------------------------------
-    def open(self) -> None:
+    def _open_device(self) -> None:
         """Connect and start scanning; raises RplidarError if the device is absent or unhealthy."""
         if self._thread is not None:
             return
@@ -278,32 +264,16 @@ class RplidarDriver:
         self._ingest(leftover)
         with self._lock:
             self._connected = True
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"{self.name}-reader", daemon=True)
-        self._thread.start()
+        self._start_reader(self._run)
 
-    def close(self) -> None:
+    def _close_device(self) -> None:
         """Stop the reader thread, send STOP and motor off, release the port."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._stop_reader(timeout_s=2.0)
         port, self._port = self._port, None
         if port is not None:
             self._shutdown_port(port)
         with self._lock:
             self._connected = False
-
-    def __enter__(self) -> RplidarDriver:
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def last_sample_s(self) -> float | None:
-        with self._lock:
-            return self._last_sample_s
 
     def read_scan(self, now_s: float) -> Scan | None:
         """The newest complete revolution since the previous call, in the robot frame, stamped
@@ -345,9 +315,10 @@ class RplidarDriver:
             return RplidarStats(
                 connected=self._connected,
                 reconnects=self._reconnects,
+                last_error=self._last_error,
+                next_retry_s=None if self._connected else self._reconnect.next_attempt_s,
                 revolutions=self._revolutions,
                 motor_line_available=self._motor_line,
-                last_error=self._last_error,
                 decoder=self._decoder.stats,
                 partial_revolutions=self._partial,
             )
@@ -415,7 +386,7 @@ class RplidarDriver:
             raise
         self._info, self._health = info, health
         if health.status == HealthStatus.WARNING:
-            self._note_error(
+            self._note_failure(
                 RplidarError(f"health Warning (error code 0x{health.error_code:04X}); running")
             )
         return port, leftover
@@ -453,37 +424,38 @@ class RplidarDriver:
                 self._last_sample_s = stamp_s
         self._scan_ready.set()
 
-    def _note_error(self, err: BaseException) -> None:
-        with self._lock:
-            self._last_error = f"{type(err).__name__}: {err}"
+    def _note_failure(self, err: BaseException) -> None:
+        self._note_error(f"{type(err).__name__}: {err}")
 
     def _run(self) -> None:
         cfg = self.config
         port = self._port
-        backoff_s = cfg.backoff_min_s
         last_byte_s = time.monotonic()
         while not self._stop.is_set():
             if port is None:
-                if self._stop.wait(backoff_s):
+                with self._lock:
+                    delay_s = self._reconnect.schedule()
+                if self._stop.wait(delay_s):
                     break
                 try:
                     port, leftover = self._connect()
                 except Exception as err:  # keep trying; the loop sees the scan stale meanwhile
-                    self._note_error(err)
-                    backoff_s = min(2.0 * backoff_s, cfg.backoff_max_s)
+                    self._note_failure(err)
+                    with self._lock:
+                        self._reconnect.failed()
                     continue
-                backoff_s = cfg.backoff_min_s
                 self._decoder.reset()
                 with self._lock:
                     self._connected = True
                     self._reconnects += 1
+                    self._reconnect.succeeded()
                 self._port = port
                 last_byte_s = time.monotonic()
                 self._ingest(leftover)
                 continue
             try:
                 # One byte blocks up to the read timeout; then whatever is waiting. (A plain
-                # read(_READ_CHUNK) would wait the whole timeout for a full chunk: +10 ms mean.)
+                # read(_READ_CHUNK) would wait the whole timeout for a full chunk.)
                 data = port.read(1)
                 if data:
                     waiting = port.in_waiting
@@ -496,7 +468,7 @@ class RplidarDriver:
                         f"RPLIDAR on {cfg.port_url}: no scan data for {cfg.stall_timeout_s} s"
                     )
             except Exception as err:  # unplugged, stalled, or anything else: reconnect
-                self._note_error(err)
+                self._note_failure(err)
                 with self._lock:
                     self._connected = False
                 self._abandon(port)

@@ -13,18 +13,14 @@ Models: an A1 spins whenever powered (its motor line is the adapter's DTR, which
 carry); an A2-type unit with the accessory board streams only while SET_MOTOR_PWM > 0.
 
 Fault hooks: inject_garbage, corrupt_check_bits, half_revolution(s), stall, unplug / replug.
-`main(argv)` serves one emulator until Ctrl-C (wired by the lead into `semg emulate rplidar`).
+`main(argv)` is `semg emulate rplidar`: it serves one emulator until Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
-import os
-import select
 import sys
-import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -33,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hardware.ptyutil import PtyPair, open_pty_pair
+from hardware.emulation import PtyEmulator, serve_until_interrupted
 from hardware.rplidar.codec import (
     CMDFLAG_HAS_PAYLOAD,
     HEALTH_DESCRIPTOR,
@@ -114,35 +110,7 @@ class RoomWorld:
         return np.where(r <= self.range_max_m, r, np.nan)
 
 
-class _Link:
-    """A pty pair plus an optional symlink that always points at the current slave."""
-
-    def __init__(self, link_path: str | None) -> None:
-        self.link_path = link_path
-        self.pair: PtyPair | None = None
-
-    def plug(self) -> str:
-        self.pair = open_pty_pair()
-        os.set_blocking(self.pair.master_fd, False)
-        if self.link_path is None:
-            return self.pair.slave_path
-        tmp = f"{self.link_path}.tmp{os.getpid()}"
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        os.symlink(self.pair.slave_path, tmp)
-        os.replace(tmp, self.link_path)
-        return self.link_path
-
-    def unplug(self) -> None:
-        if self.pair is not None:
-            self.pair.close()
-            self.pair = None
-        if self.link_path is not None:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self.link_path)
-
-
-class RplidarEmulator:
+class RplidarEmulator(PtyEmulator):
     """An RPLIDAR on a pty. `start()` -> the path to open; `stop()` ends it.
 
     scan_provider: ranges for one revolution (default: `RoomWorld().ranges_m`).
@@ -168,6 +136,9 @@ class RplidarEmulator:
             raise ValueError(f"n_points={n_points}: must be in [1, 16000]")
         if not 0 <= error_code <= 0xFFFF:
             raise ValueError(f"error_code={error_code}: must be in [0, 65535]")
+        super().__init__(
+            thread_name="rplidar-emulator", link_path=link_path, unplugged_poll_s=_IDLE_POLL_S
+        )
         self._provider: ScanProvider = scan_provider or RoomWorld().ranges_m
         self._model = model
         self._health = DeviceHealth(health, error_code)
@@ -175,10 +146,6 @@ class RplidarEmulator:
         self._n_points = n_points
         self._clock = clock
         self._angles = np.arange(n_points, dtype=np.float64) * (2.0 * math.pi / n_points)
-        self._link = _Link(link_path)
-        self._lock = threading.RLock()
-        self._thread: threading.Thread | None = None
-        self._running = False
         self._rx = b""
         self.requests: list[tuple[int, bytes]] = []
         self._scanning = False
@@ -200,33 +167,7 @@ class RplidarEmulator:
         """(revolution index since SCAN, clock() just before the write that carries its last
         node): the benchmark's start of scan-to-command latency."""
 
-    # --- lifecycle ------------------------------------------------------------------------
-    def start(self) -> str:
-        """Create the pty (and symlink) and start serving; returns the path a driver opens."""
-        with self._lock:
-            path = self._link.plug()
-            self._running = True
-        self._thread = threading.Thread(target=self._serve, name="rplidar-emulator", daemon=True)
-        self._thread.start()
-        return path
-
-    def stop(self) -> None:
-        with self._lock:
-            self._running = False
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        with self._lock:
-            self._link.unplug()
-
-    @property
-    def path(self) -> str | None:
-        """The path to open now (None while unplugged)."""
-        with self._lock:
-            if self._link.pair is None:
-                return None
-            return self._link.link_path or self._link.pair.slave_path
-
+    # --- state ----------------------------------------------------------------------------
     @property
     def scanning(self) -> bool:
         with self._lock:
@@ -270,7 +211,7 @@ class RplidarEmulator:
     def unplug(self) -> None:
         """Close the pty: the driver's port reports I/O errors and the path disappears."""
         with self._lock:
-            self._link.unplug()
+            self._endpoint.unplug()
             self._scanning = False
             self._pwm = 0
             self._rx = b""
@@ -278,46 +219,27 @@ class RplidarEmulator:
     def replug(self) -> str:
         """A fresh pty (the symlink, if any, follows it), as after a USB re-enumeration."""
         with self._lock:
-            self._link.unplug()
-            return self._link.plug()
+            self._endpoint.unplug()
+            return self._endpoint.plug()
 
     # --- serving --------------------------------------------------------------------------
-    def _serve(self) -> None:
-        while True:
-            with self._lock:
-                if not self._running:
-                    return
-                pair = self._link.pair
-                poll_s = _STREAM_POLL_S if self._scanning else _IDLE_POLL_S
-            if pair is None:
-                time.sleep(_IDLE_POLL_S)
-                continue
-            try:
-                ready, _, _ = select.select([pair.master_fd], [], [], poll_s)
-            except (OSError, ValueError):
-                time.sleep(_IDLE_POLL_S)
-                continue
-            with self._lock:
-                if self._link.pair is not pair:
-                    continue  # unplugged / replugged meanwhile
-                if ready:
-                    try:
-                        data = os.read(pair.master_fd, 4096)
-                    except OSError:
-                        data = b""
-                    self._on_bytes(data)
-                self._stream()
+    def _wait_s(self) -> float:
+        return _STREAM_POLL_S if self._scanning else _IDLE_POLL_S
+
+    def _serve_step(self, data: bytes) -> None:
+        if data:
+            self._on_bytes(data)
+        self._stream()
 
     def _stalled(self) -> bool:
         return self._clock() < self._stall_until
 
     def _write(self, data: bytes) -> None:
-        pair = self._link.pair
-        if pair is None or not data:
+        if self._endpoint.pair is None or not data:
             return
         try:
-            n = os.write(pair.master_fd, data)
-        except (BlockingIOError, OSError):
+            n = self._endpoint.write(data)
+        except OSError:
             n = 0
         self.bytes_sent += n
         self.bytes_overrun += len(data) - n
@@ -459,15 +381,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         n_points=args.points,
         link_path=args.link,
     )
-    print(emulator.start(), flush=True)
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emulator.stop()
-    return 0
+    return serve_until_interrupted([emulator], sys.stdout)
 
 
 if __name__ == "__main__":
