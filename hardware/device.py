@@ -1,10 +1,11 @@
 """The lifecycle every device in hardware/ shares, and what a driver adds for a link that can fail.
 
-- `Device`: a name, `open()` / `close()`, the context manager and `last_sample_s()`: the part of
-  `hardware.interfaces.Device` that is the same for every source. A subclass puts its own work in
-  the hooks `_open_device()` / `_close_device()` and stores the stamp of its newest sample in
-  `self._last_sample_s`. The constructor touches nothing, so a device can be built, passed
-  around and configured before anything is connected.
+- `DeviceBase`: a name, `open()` / `close()`, the context manager and `last_sample_s()`: the
+  part of the `hardware.interfaces.Device` protocol that is the same for every source (drivers,
+  simulated twins, replays). A subclass puts its own work in the hooks `_open_device()` /
+  `_close_device()` and stores the stamp of its newest sample in `self._last_sample_s`. The
+  constructor touches nothing, so a device can be built, passed around and configured before
+  anything is connected.
 - `Backoff`: how long to wait before reconnect attempt k (0.2 s doubling to 2 s by default):
   frequent enough that a replugged cable is back within a couple of seconds, rare enough that a
   device that is gone does not keep the port (and the loop) busy.
@@ -15,7 +16,7 @@
   (`schedule()` before each attempt returns the time to wait).
 - `LinkStats`: the fields every driver's stats snapshot starts with (connected, reconnects, the
   last error, the next attempt); a driver's own snapshot is a frozen dataclass that extends it.
-- `Driver`: a `Device` on a link that can be lost: the loop clock, one lock (guarding
+- `Driver`: a `DeviceBase` on a link that can be lost: the loop clock, one lock (guarding
   `_last_sample_s`, `_last_error` and whatever the subclass adds), the `Reconnect` schedule, the
   reconnect count and last error, and an optional reader thread (`_start_reader` /
   `_stop_reader`) that stops when `_stop` is set.
@@ -37,7 +38,7 @@ from dataclasses import dataclass
 from typing import Self
 
 
-class Device:
+class DeviceBase:
     """name, open / close through hooks, context manager, last_sample_s (loop-clock seconds)."""
 
     def __init__(self, name: str) -> None:
@@ -144,8 +145,8 @@ class LinkStats:
     """Loop-clock time of the next reconnect attempt while one is pending, else None."""
 
 
-class Driver(Device):
-    """A Device behind a link that can be lost (see the module docstring).
+class Driver(DeviceBase):
+    """A DeviceBase behind a link that can be lost (see the module docstring).
 
     clock: the loop's clock (sample stamps, the reconnect schedule); backoff: the reconnect delays.
     """

@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 
 from core.angles import wrap
 from core.types import Pose2D, Scan
+from hardware.device import DeviceBase
 
 # CARMEN FLASER
 CARMEN_LASER_TAG = "FLASER"
@@ -231,7 +232,7 @@ def read_breezyslam(
     return out
 
 
-class LogScanSource:
+class LogScanSource(DeviceBase):
     """Replays logged scans as a `hardware.interfaces.ScanSource` on the loop's clock.
 
     Stamps are re-based so that the first scan is at time_offset_s; `read_scan(now_s)` returns
@@ -247,25 +248,14 @@ class LogScanSource:
         time_offset_s: float = 0.0,
         name: str = "laser log",
     ) -> None:
-        self.name = name
+        super().__init__(name)
         self._scans = list(scans)
         t0 = self._scans[0].stamp_s if self._scans else 0.0
         self._stamps_s = np.array([s.stamp_s - t0 + time_offset_s for s in self._scans])
         if np.any(np.diff(self._stamps_s) < 0.0):
             raise ValueError(f"{name}: scan stamps must not decrease")
         self._next = 0
-        self._last_s: float | None = None
         self._last_pose: Pose2D | None = None
-        self._open = False
-
-    def open(self) -> None:
-        self._open = True
-
-    def close(self) -> None:
-        self._open = False
-
-    def last_sample_s(self) -> float | None:
-        return self._last_s
 
     def last_pose(self) -> Pose2D | None:
         """The logged pose of the scan last returned by `read_scan` (None if none or unknown)."""
@@ -280,13 +270,13 @@ class LogScanSource:
         ]
 
     def read_scan(self, now_s: float) -> Scan | None:
-        if not self._open:
+        if not self.is_open:
             raise RuntimeError(f"{self.name}: read_scan() before open()")
         k = int(np.searchsorted(self._stamps_s, now_s, side="right")) - 1
         if k < self._next:
             return None
         self._next = k + 1
         stamp_s = float(self._stamps_s[k])
-        self._last_s = stamp_s
+        self._last_sample_s = stamp_s
         self._last_pose = self._scans[k].pose
         return dataclasses.replace(self._scans[k].scan, stamp_s=stamp_s)

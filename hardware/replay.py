@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.types import EmgChunk, GestureEvent, Odometry, Pose2D, Scan, Twist2D
+from hardware.device import DeviceBase
 
 
 class ReplayError(RuntimeError):
@@ -48,20 +49,13 @@ class TickInputs:
     base_last_s: float | None
 
 
-class _DeckDevice:
+class _DeckDevice(DeviceBase):
     def __init__(self, deck: ReplayDeck, name: str) -> None:
-        self.name = name
+        super().__init__(name)
         self._deck = deck
-        self._open = False
-
-    def open(self) -> None:
-        self._open = True
-
-    def close(self) -> None:
-        self._open = False
 
     def _current(self, now_s: float, what: str) -> TickInputs:
-        if not self._open:
+        if not self.is_open:
             raise ReplayError(f"{self.name}: {what} before open()")
         return self._deck.current(now_s, who=f"{self.name}.{what}")
 
@@ -170,7 +164,7 @@ class ReplayDeck:
         return tick
 
 
-class ArrayEmgSource:
+class ArrayEmgSource(DeviceBase):
     """An (n, n_channels) int16 array of raw samples played at sample_rate_hz on the loop clock.
 
     The first read after open() emits sample 0 stamped at that read's now_s = t0; sample k is
@@ -193,29 +187,21 @@ class ArrayEmgSource:
             )
         if not (np.isfinite(sample_rate_hz) and sample_rate_hz > 0.0):
             raise ValueError(f"sample_rate_hz: expected > 0, got {sample_rate_hz}")
-        self.name = name
+        super().__init__(name)
         self.samples = arr.astype(np.int16)
         self.sample_rate_hz = float(sample_rate_hz)
         self.repeat = repeat
         self._t0: float | None = None
         self._next = 0
-        self._last_s: float | None = None
-        self._open = False
 
-    def open(self) -> None:
-        self._open = True
+    def _open_device(self) -> None:
+        """Start from sample 0 at the next read."""
         self._t0 = None
         self._next = 0
-        self._last_s = None
-
-    def close(self) -> None:
-        self._open = False
-
-    def last_sample_s(self) -> float | None:
-        return self._last_s
+        self._last_sample_s = None
 
     def read_emg(self, now_s: float) -> EmgChunk:
-        if not self._open:
+        if not self.is_open:
             raise ReplayError(f"{self.name}: read_emg before open()")
         if self._t0 is None:
             self._t0 = float(now_s)
@@ -230,11 +216,11 @@ class ArrayEmgSource:
         stamps = self._t0 + k / self.sample_rate_hz
         chunk = self.samples[k % n_total]
         self._next += n
-        self._last_s = float(stamps[-1])
+        self._last_sample_s = float(stamps[-1])
         return EmgChunk(stamps, chunk)
 
 
-class LoggedPoseBase:
+class LoggedPoseBase(DeviceBase):
     """`Base` whose odometry is a log's poses: the newest pose stamped <= now_s, once each.
 
     poses: (stamp_s, pose) pairs on the loop clock, oldest first. Twists written are collected
@@ -242,33 +228,22 @@ class LoggedPoseBase:
     """
 
     def __init__(self, poses: Sequence[tuple[float, Pose2D]], *, name: str = "logged-base") -> None:
-        self.name = name
+        super().__init__(name)
         self._stamps = [float(t) for t, _ in poses]
         if any(b < a for a, b in zip(self._stamps, self._stamps[1:], strict=False)):
             raise ValueError(f"{name}: pose stamps must not decrease")
         self._poses = [p for _, p in poses]
         self._next = 0
-        self._last_s: float | None = None
-        self._open = False
         self.commands: list[tuple[float, Twist2D]] = []
 
-    def open(self) -> None:
-        self._open = True
-
-    def close(self) -> None:
-        self._open = False
-
-    def last_sample_s(self) -> float | None:
-        return self._last_s
-
     def read_odometry(self, now_s: float) -> Odometry | None:
-        if not self._open:
+        if not self.is_open:
             raise ReplayError(f"{self.name}: read_odometry before open()")
         k = bisect.bisect_right(self._stamps, now_s) - 1
         if k < self._next:
             return None
         self._next = k + 1
-        self._last_s = self._stamps[k]
+        self._last_sample_s = self._stamps[k]
         return Odometry(self._stamps[k], self._poses[k])
 
     def write_twist(self, twist: Twist2D, now_s: float) -> None:

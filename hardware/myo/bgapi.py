@@ -56,7 +56,21 @@ class MessageClass(enum.IntEnum):
     DFU = 9
 
 
-class Command(enum.Enum):
+class _MessageId:
+    """`cls` and `cmd` of an enum whose values are (class id, command or event id)."""
+
+    value: tuple[int, int]
+
+    @property
+    def cls(self) -> int:
+        return int(self.value[0])
+
+    @property
+    def cmd(self) -> int:
+        return int(self.value[1])
+
+
+class Command(_MessageId, enum.Enum):
     """Commands the driver and the emulator use, as (class id, command id). A command's response
     carries the same ids."""
 
@@ -74,16 +88,8 @@ class Command(enum.Enum):
     GAP_END_PROCEDURE = (6, 4)
     GAP_SET_SCAN_PARAMETERS = (6, 7)
 
-    @property
-    def cls(self) -> int:
-        return int(self.value[0])
 
-    @property
-    def cmd(self) -> int:
-        return int(self.value[1])
-
-
-class Event(enum.Enum):
+class Event(_MessageId, enum.Enum):
     """Events the driver handles, as (class id, event id)."""
 
     SYSTEM_BOOT = (0, 0)
@@ -94,14 +100,6 @@ class Event(enum.Enum):
     ATTCLIENT_PROCEDURE_COMPLETED = (4, 1)
     ATTCLIENT_ATTRIBUTE_VALUE = (4, 5)
     GAP_SCAN_RESPONSE = (6, 0)
-
-    @property
-    def cls(self) -> int:
-        return int(self.value[0])
-
-    @property
-    def cmd(self) -> int:
-        return int(self.value[1])
 
 
 class Direction(enum.Enum):

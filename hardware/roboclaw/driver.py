@@ -43,7 +43,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import numpy as np
 import serial
@@ -80,6 +80,7 @@ from hardware.roboclaw.codec import (
 _OPEN_ERRORS: tuple[type[BaseException], ...] = (*PORT_ERRORS, ValueError)
 _BUS_COUNTERS = ("transactions", "retries", "no_replies", "bad_replies", "write_timeouts")
 _FAILURES_BEFORE_RECONNECT = 3  # consecutive failed calls: re-run the open sequence
+_T = TypeVar("_T")
 
 
 class RoboClawError(Exception):
@@ -223,6 +224,19 @@ class SerialPort(Protocol):
     def close(self) -> None: ...
 
 
+@dataclass(frozen=True, slots=True)
+class _MotorRead:
+    """A per-motor read command: its request, reply size and reply decoder (-> value, status)."""
+
+    encode: Callable[[int, Motor], bytes]
+    reply_size: int
+    decode: Callable[[int, Motor, bytes], tuple[int, int]]
+
+
+_READ_SPEED = _MotorRead(encode_read_speed, SPEED_REPLY_SIZE, decode_speed_reply)
+_READ_ENCODER = _MotorRead(encode_read_encoder, ENCODER_REPLY_SIZE, decode_encoder_reply)
+
+
 class RoboClawBus:
     """Transactions on an already-open port: request, reply, CRC / ack check, bounded retries.
     Port errors (PORT_ERRORS) propagate; protocol failures return None."""
@@ -250,74 +264,65 @@ class RoboClawBus:
 
     def write(self, packet: bytes, *, what: str, attempts: int | None = None) -> bool:
         """Send a write command until it is acked; False after 1 + max_retries attempts."""
-        n = 1 + self.max_retries if attempts is None else attempts
-        for attempt in range(n):
-            self.transactions += 1
-            if attempt:
-                self.retries += 1
-            reply = self._exchange(packet, lambda: self.port.read(1))
-            try:
-                decode_ack(reply, what=what)
-                return True
-            except RoboClawDecodeError as err:
-                self._note(reply, err)
-        return False
+
+        def acked(reply: bytes) -> bool:
+            decode_ack(reply, what=what)
+            return True
+
+        return bool(self._transact(packet, lambda: self.port.read(1), acked, attempts))
 
     def read_speed(self, address: int, motor: Motor, *, attempts: int | None = None) -> int | None:
         """Signed counts/s of one motor (18 / 19), or None after 1 + max_retries (or
         `attempts`) failed attempts."""
-        return self._read_value(
-            encode_read_speed(address, motor),
-            SPEED_REPLY_SIZE,
-            lambda reply: decode_speed_reply(address, motor, reply)[0],
-            attempts,
-        )
+        return self._read_motor(_READ_SPEED, address, motor=motor, attempts=attempts)
 
     def read_encoder(
         self, address: int, motor: Motor, *, attempts: int | None = None
     ) -> int | None:
         """The signed 32-bit encoder count of one motor (16 / 17), or None after
         1 + max_retries (or `attempts`) failed attempts."""
-        return self._read_value(
-            encode_read_encoder(address, motor),
-            ENCODER_REPLY_SIZE,
-            lambda reply: decode_encoder_reply(address, motor, reply)[0],
-            attempts,
-        )
-
-    def _read_value(
-        self,
-        request: bytes,
-        reply_size: int,
-        decode: Callable[[bytes], int],
-        attempts: int | None,
-    ) -> int | None:
-        """Send a fixed-size read until a reply decodes; None after the attempts."""
-        for attempt in range(1 + self.max_retries if attempts is None else attempts):
-            self.transactions += 1
-            if attempt:
-                self.retries += 1
-            reply = self._exchange(request, lambda: self.port.read(reply_size))
-            try:
-                return decode(reply)
-            except RoboClawDecodeError as err:
-                self._note(reply, err)
-        return None
+        return self._read_motor(_READ_ENCODER, address, motor=motor, attempts=attempts)
 
     def read_firmware(self, address: int) -> str | None:
-        request = encode_read_firmware(address)
+        """The firmware version text (21), or None after 1 + max_retries failed attempts."""
 
         def read() -> bytes:
             text = self.port.read_until(FIRMWARE_TERMINATOR, FIRMWARE_MAX_BYTES)
             return text + (self.port.read(CRC_SIZE) if text.endswith(FIRMWARE_TERMINATOR) else b"")
 
-        for attempt in range(1 + self.max_retries):
+        return self._transact(
+            encode_read_firmware(address),
+            read,
+            lambda reply: decode_firmware_reply(address, reply),
+            None,
+        )
+
+    def _read_motor(
+        self, read: _MotorRead, address: int, *, motor: Motor, attempts: int | None
+    ) -> int | None:
+        return self._transact(
+            read.encode(address, motor),
+            lambda: self.port.read(read.reply_size),
+            lambda reply: read.decode(address, motor, reply)[0],
+            attempts,
+        )
+
+    def _transact(
+        self,
+        request: bytes,
+        read: Callable[[], bytes],
+        decode: Callable[[bytes], _T],
+        attempts: int | None,
+    ) -> _T | None:
+        """Send `request` and `read` the reply until it decodes; None after 1 + max_retries (or
+        `attempts`) attempts, each counted, the reason of the last in `last_problem`."""
+        for attempt in range(1 + self.max_retries if attempts is None else attempts):
             self.transactions += 1
             if attempt:
                 self.retries += 1
             reply = self._exchange(request, read)
             try:
-                return decode_firmware_reply(address, reply)
+                return decode(reply)
             except RoboClawDecodeError as err:
                 self._note(reply, err)
         return None

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from core.types import Gesture, GestureEvent, GestureOrigin, Odometry, Pose2D, Scan, Twist2D
+from hardware.device import DeviceBase
 from hardware.sim.lidar import SimLidar
 from hardware.sim.robot import MecanumRobotSim
 from hardware.sim.world import World
@@ -156,23 +157,12 @@ class Simulation:
             self._first_collision_s = self.robot.t_s
 
 
-class _SimDevice:
-    """open / close / stall bookkeeping shared by the twins."""
+class _SimDevice(DeviceBase):
+    """Stall bookkeeping and the open check shared by the twins."""
 
     def __init__(self, name: str) -> None:
-        self.name = name
-        self._open = False
+        super().__init__(name)
         self._stalled = False
-        self._last_sample_s: float | None = None
-
-    def open(self) -> None:
-        self._open = True
-
-    def close(self) -> None:
-        self._open = False
-
-    def last_sample_s(self) -> float | None:
-        return self._last_sample_s
 
     @property
     def stalled(self) -> bool:
@@ -183,7 +173,7 @@ class _SimDevice:
         self._stalled = bool(stalled)
 
     def _check_open(self, what: str) -> None:
-        if not self._open:
+        if not self.is_open:
             raise SimError(f"{self.name}: {what} called before open()")
 
 
@@ -230,7 +220,7 @@ class SimBase(_SimDevice):
         return self._last_twist
 
     def close(self) -> None:
-        if self._open:
+        if self.is_open:
             self.sim.robot.command(Twist2D.zero())
             self._last_twist = Twist2D.zero()
         super().close()
