@@ -29,7 +29,7 @@ import os
 import select
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Protocol, Self, TextIO
 
@@ -196,18 +196,27 @@ class Servable(Protocol):
     def stop(self) -> None: ...
 
 
-def serve_until_interrupted(emulators: Sequence[Servable], out: TextIO) -> int:
+def _sleep_forever() -> None:
+    while True:
+        time.sleep(1.0)
+
+
+def serve_until_interrupted(
+    emulators: Sequence[Servable], out: TextIO, *, wait: Callable[[], None] = _sleep_forever
+) -> int:
     """Start each emulator and print its path to `out` (one line each, flushed, so a parent
     process can read it), then serve until Ctrl-C; stop every started emulator (newest first)
-    however it ends. Returns 0, the exit code of an interrupted emulator."""
+    however it ends. Returns 0, the exit code of an interrupted emulator.
+
+    wait: what blocks until Ctrl-C (a test seam: a test passes one that raises
+    KeyboardInterrupt)."""
     started: list[Servable] = []
     try:
         for emulator in emulators:
             path = emulator.start()
             started.append(emulator)
             print(path, file=out, flush=True)
-        while True:
-            time.sleep(1.0)
+        wait()
     except KeyboardInterrupt:
         pass
     finally:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import select
 import termios
 import tty
 from dataclasses import dataclass
@@ -34,14 +33,3 @@ def open_pty_pair() -> PtyPair:
     attrs[3] = attrs[3] & ~termios.ECHO
     termios.tcsetattr(slave_fd, termios.TCSANOW, attrs)
     return PtyPair(master_fd=master_fd, slave_fd=slave_fd, slave_path=os.ttyname(slave_fd))
-
-
-def read_available(fd: int, timeout_s: float, max_bytes: int = 65536) -> bytes:
-    """Bytes readable from fd within timeout_s (b"" on timeout or a closed peer)."""
-    ready, _, _ = select.select([fd], [], [], timeout_s)
-    if not ready:
-        return b""
-    try:
-        return os.read(fd, max_bytes)
-    except OSError:
-        return b""

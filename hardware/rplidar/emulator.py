@@ -3,10 +3,10 @@
 The emulator owns the pty master; a driver opens the slave path (or the optional symlink, which
 plays the part of a udev name such as /dev/rplidar and survives unplug / replug) with pyserial.
 It answers GET_HEALTH, GET_INFO, SCAN, STOP, RESET and SET_MOTOR_PWM, and streams 5-byte SCAN
-nodes at the rate the spin rate and point count demand (n_points * rate_hz * 5 B/s, 100 kB/s for
-2,000 points at 10 Hz). A pty does not enforce the baud rate, so the emulator does not either:
-a real A1 at 115200 baud carries at most ~2,300 nodes/s; use n_points=200..400 at 10 Hz to be
-faithful to one, or the full rate to load-test the driver. When nobody reads, bytes are dropped
+nodes at the rate the spin rate and point count demand (n_points * rate_hz * 5 B/s). A pty does
+not enforce the baud rate, so the emulator does not either: a real A1 carries at most baud / 50
+nodes/s (5 bytes of 10 bits each); use n_points=200..400 at 10 Hz to be faithful to one at
+115200 baud, or the full rate to load-test the driver. When nobody reads, bytes are dropped
 like a UART overrun (the master is non-blocking).
 
 Models: an A1 spins whenever powered (its motor line is the adapter's DTR, which a pty cannot

@@ -4,22 +4,22 @@ The generator is calibrated against the real data in shared/data/emg/one-subject
 rest of the system sees realistic numbers:
 
 - Spectrum: white Gaussian noise through a 2nd-order Butterworth band-pass (22-92 Hz) and a 50 Hz
-  notch (Q = 2). The real Myo stream (200 Hz, already band-limited and mains-notched on the
-  armband) has lag-1/2/3 autocorrelations of about -0.25 / -0.03 / -0.01 averaged over the
-  active classes; this filter gives -0.27 / -0.03 / -0.01. Zero-crossing and slope-sign-change
-  counts and waveform length therefore come out close to the real ones.
+  notch (Q = 2), chosen so that the short-lag autocorrelations match those of the real Myo
+  stream (200 Hz, already band-limited and mains-notched on the armband) over the active
+  classes. Zero-crossing and slope-sign-change counts and waveform length therefore come out
+  close to the real ones.
 - Offset and quantisation: the real samples are int8 with a mean of about -1 on every channel
   and class, so a sample is clip(rint(s_c * n_c(k)) - 1, -128, 127) with n_c the unit-variance
   filtered noise of channel c and s_c its scale.
 - Level: `effort` in [0, 1] sets the target muscle stiffness through the paper's pipeline
-  (eqs 1-3, w = 50, alpha = -0.01), piecewise linear through zeta = 18.4 at effort 0 (the median
-  of the real rest files' medians, warm-up excluded), 50 at 0.5 and 90 at 1.0. The target is
+  (eqs 1-3, w = 50, alpha = -0.01), piecewise linear through ZETA_KNOTS at EFFORT_KNOTS (at
+  effort 0 the median of the real rest files' medians, warm-up excluded). The target is
   turned into the expected amplitude sum E[A] = eps by inverting eq 3, and E[A] is shared out
   over the channels by the gesture's spatial profile. Each channel's scale s_c comes from the
   exact expectation of |clip(rint(s X) - 1)| for Gaussian X (a table built once), so the offset,
   quantisation and clipping are accounted for.
 - Spatial profiles: the real per-class, per-channel mean absolute values (MEASURED_MAV_BY_GESTURE,
-  measured over all 12 files of each class folder). At `typical_effort(g)` the generator
+  over every file of each class folder). At `typical_effort(g)` the generator
   reproduces class g's real per-channel MAV, which is what makes a classifier trained on the real
   recordings recognise the simulated gestures. Double tap (absent from the data) is a short burst:
   two 60 ms bursts at the effort-1 level on a broad profile, 120 ms apart, then rest.
@@ -48,7 +48,7 @@ ALPHA = -0.01
 """eq 3 shape factor the calibration targets (paper value)."""
 EFFORT_KNOTS = (0.0, 0.5, 1.0)
 ZETA_KNOTS = (18.4, 50.0, 90.0)
-"""Target median stiffness at the effort knots; 18.4 is the real rest files' median."""
+"""Target median stiffness at the effort knots; the first is the real rest files' median."""
 
 MEASURED_MAV_BY_GESTURE: MappingProxyType[Gesture, tuple[float, ...]] = MappingProxyType(
     {

@@ -1,0 +1,166 @@
+"""hardware.emulation: the pty endpoint (bytes both ways, the symlink that follows replugs, a
+full buffer that does not block), an emulator served through pyserial, and the command-line
+loop's start / print / stop order."""
+
+from __future__ import annotations
+
+import io
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+import serial
+
+from hardware.emulation import PtyEmulator, PtyEndpoint, serve_until_interrupted
+
+
+def _wait_until(predicate: Callable[[], bool], timeout_s: float = 2.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return predicate()
+
+
+def test_endpoint_carries_bytes_both_ways() -> None:
+    endpoint = PtyEndpoint()
+    path = endpoint.plug()
+    try:
+        assert endpoint.path == path and path.startswith("/dev/")
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
+        try:
+            assert endpoint.write(b"\xa5\x5a") == 2
+            assert os.read(fd, 16) == b"\xa5\x5a"
+            os.write(fd, b"\x80\x15")
+            got = b""
+            deadline = time.monotonic() + 2.0
+            while len(got) < 2 and time.monotonic() < deadline:
+                got += endpoint.read()
+            assert got == b"\x80\x15"
+        finally:
+            os.close(fd)
+    finally:
+        endpoint.unplug()
+    assert endpoint.path is None
+    assert endpoint.write(b"x") == 0 and endpoint.read() == b""
+
+
+def test_symlink_follows_the_pty_across_replug_and_goes_with_unplug(tmp_path: Path) -> None:
+    link = tmp_path / "ttyEMU"
+    endpoint = PtyEndpoint(link)
+    assert endpoint.plug() == str(link)
+    assert endpoint.pair is not None
+    first = endpoint.pair.slave_path
+    assert os.readlink(link) == first
+    endpoint.unplug()
+    assert not link.exists() and not link.is_symlink()
+    endpoint.plug()
+    try:
+        assert os.readlink(link) == endpoint.pair.slave_path
+    finally:
+        endpoint.unplug()
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no temporary link left behind
+
+
+def test_a_full_buffer_takes_part_then_nothing_and_never_blocks() -> None:
+    endpoint = PtyEndpoint()
+    endpoint.plug()
+    try:
+        chunk = bytes(256)
+        taken = []
+        for _ in range(100_000):  # nobody reads the slave: the pty's buffer fills
+            n = endpoint.write(chunk)
+            taken.append(n)
+            if n == 0:
+                break
+        assert taken[-1] == 0 and taken[0] == len(chunk)
+        assert endpoint.write(chunk) == 0
+    finally:
+        endpoint.unplug()
+
+
+class UpperEcho(PtyEmulator):
+    """Answers every byte with its upper case; counts the polls while unplugged."""
+
+    def __init__(self, link_path: str | None = None) -> None:
+        super().__init__(thread_name="echo-emulator", link_path=link_path, unplugged_poll_s=0.005)
+        self.unplugged_polls = 0
+        self.plugs = 0
+
+    def _plug(self) -> str:
+        self.plugs += 1
+        return super()._plug()
+
+    def _serve_step(self, data: bytes) -> None:
+        if data:
+            self._endpoint.write(data.upper())
+
+    def _serve_unplugged(self) -> None:
+        self.unplugged_polls += 1
+
+    def unplug(self) -> None:
+        with self._lock:
+            self._endpoint.unplug()
+
+    def replug(self) -> str:
+        with self._lock:
+            return self._plug()
+
+
+def test_emulator_serves_a_driver_through_pyserial_and_survives_replug() -> None:
+    with UpperEcho() as emu:
+        path = emu.path
+        assert path is not None and emu.plugs == 1
+        with serial.serial_for_url(path, baudrate=115200, timeout=1.0) as port:
+            port.write(b"scan")
+            assert port.read(4) == b"SCAN"
+        with pytest.raises(RuntimeError, match="echo-emulator: already started"):
+            emu.start()
+        emu.unplug()
+        assert emu.path is None
+        assert _wait_until(lambda: emu.unplugged_polls >= 3)
+        new_path = emu.replug()
+        with serial.serial_for_url(new_path, baudrate=115200, timeout=1.0) as port:
+            port.write(b"info")
+            assert port.read(4) == b"INFO"
+    assert emu.path is None  # stop() closed the pty
+
+
+class FakeEmulator:
+    def __init__(self, name: str, log: list[str], *, fail: bool = False) -> None:
+        self.name, self.log, self.fail = name, log, fail
+
+    def start(self) -> str:
+        if self.fail:
+            raise OSError(f"{self.name}: no pty")
+        self.log.append(f"start {self.name}")
+        return f"/dev/pts/{self.name}"
+
+    def stop(self) -> None:
+        self.log.append(f"stop {self.name}")
+
+
+def _interrupt() -> None:
+    raise KeyboardInterrupt
+
+
+def test_serve_prints_each_path_then_stops_newest_first_on_ctrl_c() -> None:
+    log: list[str] = []
+    out = io.StringIO()
+    emulators = [FakeEmulator("1", log), FakeEmulator("2", log)]
+    assert serve_until_interrupted(emulators, out, wait=_interrupt) == 0
+    assert out.getvalue() == "/dev/pts/1\n/dev/pts/2\n"
+    assert log == ["start 1", "start 2", "stop 2", "stop 1"]
+
+
+def test_serve_stops_what_started_when_a_start_fails() -> None:
+    log: list[str] = []
+    out = io.StringIO()
+    emulators = [FakeEmulator("1", log), FakeEmulator("2", log, fail=True)]
+    with pytest.raises(OSError, match="2: no pty"):
+        serve_until_interrupted(emulators, out, wait=_interrupt)
+    assert log == ["start 1", "stop 1"]
+    assert out.getvalue() == "/dev/pts/1\n"
