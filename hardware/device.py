@@ -19,7 +19,8 @@
 - `Driver`: a `DeviceBase` on a link that can be lost: the loop clock, one lock (guarding
   `_last_sample_s`, `_last_error` and whatever the subclass adds), the `Reconnect` schedule, the
   reconnect count and last error, and an optional reader thread (`_start_reader` /
-  `_stop_reader`) that stops when `_stop` is set.
+  `_stop_reader`) that stops when `_stop` is set; `_reconnect_after_backoff(connect, ...)` is
+  one reconnect step of such a thread (wait the delay, try once, count).
 
 A new driver subclasses `Driver`, calls `super().__init__(name, clock=..., backoff=...)`,
 implements `_open_device()` (connect or raise its own error type naming the port and what was
@@ -35,7 +36,9 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Self
+from typing import Self, TypeVar
+
+_T = TypeVar("_T")
 
 
 class DeviceBase:
@@ -177,6 +180,28 @@ class Driver(DeviceBase):
         self._stop.clear()
         self._thread = threading.Thread(target=run, name=f"{self.name}-reader", daemon=True)
         self._thread.start()
+
+    def _reconnect_after_backoff(
+        self, connect: Callable[[], _T], *, on_error: Callable[[Exception], None]
+    ) -> _T | None:
+        """One step of a reader thread whose link is down: wait the back-off delay, then try
+        `connect` once. Returns its result (the reconnect counted, the back-off reset), or None
+        when it raised (`on_error` sees the exception; the next delay doubles) or when close()
+        came during the wait. A `connect` that returns None tells success by the state it sets."""
+        with self._lock:
+            delay_s = self._reconnect.schedule()
+        if self._stop.wait(delay_s):
+            return None
+        try:
+            result = connect()
+        except Exception as err:  # keep trying; the loop sees the source stale meanwhile
+            on_error(err)
+            self._reconnect.failed()
+            return None
+        with self._lock:
+            self._reconnects += 1
+            self._reconnect.succeeded()
+        return result
 
     def _stop_reader(self, timeout_s: float) -> None:
         """Set `_stop` and wait up to timeout_s for the reader thread (if any) to end."""

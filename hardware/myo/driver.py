@@ -61,6 +61,8 @@ _STAMP_CREEP_S = 0.02 * NOTIFICATION_PERIOD_S
 
 
 _ATTRIBUTE_VALUE = Event.ATTCLIENT_ATTRIBUTE_VALUE.value
+ReconnectBackoff = Backoff
+"""`hardware.device.Backoff` under the name code importing it from this module uses."""
 
 
 def _disconnection_of(connection: int) -> Callable[[Packet], bool]:
@@ -793,27 +795,21 @@ class MyoDriver(Driver):
                 except Exception as err:  # a bug must not kill the thread silently
                     self._lose(f"internal error in the reader: {err!r}")
                 continue
-            with self._lock:
-                delay = self._reconnect.schedule()
-            if self._stop.wait(delay):
-                break
-            try:
-                if self._port is None:
-                    self._open_port()
-                self._session()
-            except _Stopped:
-                break
-            except (MyoError, _LinkLost) as err:
-                self._lose(str(err))
-                self._reconnect.failed()
-            except PORT_ERRORS as err:
-                self._lose(f"cannot reopen {self.port_url}: {err}")
-                self._close_port()
-                self._reconnect.failed()
-            except Exception as err:
-                self._lose(f"internal error while reconnecting: {err!r}")
-                self._close_port()
-                self._reconnect.failed()
-            else:
-                with self._lock:
-                    self._reconnects += 1
+            self._reconnect_after_backoff(self._reopen, on_error=self._reopen_failed)
+
+    def _reopen(self) -> None:
+        if self._port is None:
+            self._open_port()
+        self._session()
+
+    def _reopen_failed(self, err: Exception) -> None:
+        if isinstance(err, _Stopped):  # close() came during the session: nothing was lost
+            return
+        if isinstance(err, (MyoError, _LinkLost)):
+            self._lose(str(err))
+            return
+        if isinstance(err, PORT_ERRORS):
+            self._lose(f"cannot reopen {self.port_url}: {err}")
+        else:
+            self._lose(f"internal error while reconnecting: {err!r}")
+        self._close_port()

@@ -433,22 +433,15 @@ class RplidarDriver(Driver):
         last_byte_s = time.monotonic()
         while not self._stop.is_set():
             if port is None:
-                with self._lock:
-                    delay_s = self._reconnect.schedule()
-                if self._stop.wait(delay_s):
-                    break
-                try:
-                    port, leftover = self._connect()
-                except Exception as err:  # keep trying; the loop sees the scan stale meanwhile
-                    self._note_failure(err)
-                    with self._lock:
-                        self._reconnect.failed()
+                reconnected = self._reconnect_after_backoff(
+                    self._connect, on_error=self._note_failure
+                )
+                if reconnected is None:
                     continue
+                port, leftover = reconnected
                 self._decoder.reset()
                 with self._lock:
                     self._connected = True
-                    self._reconnects += 1
-                    self._reconnect.succeeded()
                 self._port = port
                 last_byte_s = time.monotonic()
                 self._ingest(leftover)

@@ -126,3 +126,34 @@ def test_driver_reader_thread_is_named_and_ends_on_close() -> None:
 def test_every_driver_stats_snapshot_is_a_link_stats() -> None:
     for stats in (RoboClawStats, RplidarStats, MyoStats):
         assert issubclass(stats, LinkStats)
+
+
+class FlakyLink(Driver):
+    """A driver whose link comes back on the third attempt."""
+
+    def __init__(self) -> None:
+        backoff = Backoff(initial_s=0.001, max_s=0.004)
+        super().__init__("flaky", clock=ManualClock(), backoff=backoff)
+        self.attempts = 0
+        self.errors: list[str] = []
+
+    def note(self, err: Exception) -> None:
+        self.errors.append(str(err))
+
+    def connect(self) -> str:
+        self.attempts += 1
+        if self.attempts < 3:
+            raise OSError(f"attempt {self.attempts}: no device")
+        return "port"
+
+
+def test_reconnect_step_counts_failures_and_the_reconnect() -> None:
+    driver = FlakyLink()
+    steps = [driver._reconnect_after_backoff(driver.connect, on_error=driver.note) for _ in "abc"]
+    assert steps == [None, None, "port"]
+    assert driver.errors == ["attempt 1: no device", "attempt 2: no device"]
+    assert driver._reconnects == 1
+    assert (driver._reconnect.attempts, driver._reconnect.next_attempt_s) == (0, None)
+    driver._stop.set()  # close() during the wait: no attempt
+    assert driver._reconnect_after_backoff(driver.connect, on_error=driver.note) is None
+    assert driver.attempts == 3

@@ -6,23 +6,14 @@ from __future__ import annotations
 
 import io
 import os
+import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 import serial
 
 from hardware.emulation import PtyEmulator, PtyEndpoint, serve_until_interrupted
-
-
-def _wait_until(predicate: Callable[[], bool], timeout_s: float = 2.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
 
 
 def test_endpoint_carries_bytes_both_ways() -> None:
@@ -88,6 +79,7 @@ class UpperEcho(PtyEmulator):
     def __init__(self, link_path: str | None = None) -> None:
         super().__init__(thread_name="echo-emulator", link_path=link_path, unplugged_poll_s=0.005)
         self.unplugged_polls = 0
+        self.polled_unplugged = threading.Event()
         self.plugs = 0
 
     def _plug(self) -> str:
@@ -100,6 +92,8 @@ class UpperEcho(PtyEmulator):
 
     def _serve_unplugged(self) -> None:
         self.unplugged_polls += 1
+        if self.unplugged_polls >= 3:
+            self.polled_unplugged.set()
 
     def unplug(self) -> None:
         with self._lock:
@@ -121,7 +115,7 @@ def test_emulator_serves_a_driver_through_pyserial_and_survives_replug() -> None
             emu.start()
         emu.unplug()
         assert emu.path is None
-        assert _wait_until(lambda: emu.unplugged_polls >= 3)
+        assert emu.polled_unplugged.wait(2.0)
         new_path = emu.replug()
         with serial.serial_for_url(new_path, baudrate=115200, timeout=1.0) as port:
             port.write(b"info")
