@@ -20,7 +20,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.types import Gesture, GestureOrigin
-from hardware.device import Backoff as ReconnectBackoff
 from hardware.interfaces import Device, EmgSource, GestureSource
 from hardware.myo import bgapi, myohw
 from hardware.myo.bgapi import BgapiDecoder, Direction
@@ -30,6 +29,7 @@ from hardware.myo.driver import (
     MyoDriver,
     MyoError,
     MyoRole,
+    ReconnectBackoff,
 )
 from hardware.myo.emulator import CsvEmgProvider, MyoEmulator, ScheduledPose, parse_pose_script
 from tests.shared_data import DATA_DIR
