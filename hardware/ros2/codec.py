@@ -111,13 +111,15 @@ def decode(cls: type[M], data: bytes) -> M:
 
 def time_msg(stamp_s: float) -> msgs.Time:
     """ROS time (seconds since the epoch) -> builtin_interfaces/Time (nanosec in [0, 1e9))."""
-    total_ns = round(stamp_s * 1e9)
-    sec, nanosec = divmod(total_ns, 1_000_000_000)
+    sec = math.floor(stamp_s)
+    nanosec = round((stamp_s - sec) * 1e9)  # the fraction alone: exact to the nanosecond
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
     return msgs.Time(sec=int(sec), nanosec=int(nanosec))
 
 
 def time_s(stamp: msgs.Time) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+    return stamp.sec + stamp.nanosec / 1e9
 
 
 def header(stamp_s: float, frame_id: str) -> msgs.Header:

@@ -437,7 +437,8 @@ class Ros2Participant:
                 _delete(subscription.reader)
 
     def writer(self, topic: str, message_type: type[M], *, qos: QosProfile) -> Writer[M]:
-        """A writer of ROS topic `topic` (resolved in the namespace)."""
+        """A writer of ROS topic `topic` (resolved in the namespace); it exists as long as the
+        returned object (or until the participant closes)."""
         with self._lock:
             live = self._require(f"write {topic}")
             ros_name = self.resolve(topic)
