@@ -354,3 +354,40 @@ def test_probe_lists_the_robots_topics(domain: int, robot: Ros2Participant) -> N
     assert f"ROS 2 domain {domain}: 1 participant(s)" in text
     assert "/scan  [sensor_msgs/msg/LaserScan]  1 publisher(s) (best effort)" in text
     assert all(w.matched_readers() == 0 for w in writers)  # the probe only listened
+
+
+def test_twin_stops_the_wheels_half_a_second_after_the_last_command(
+    domain: int, robot: Ros2Participant
+) -> None:
+    """One Twist of 0.1 m/s and then silence: the twin holds it for its 0.5 s command timeout
+    and then commands zero. Its wheels lag (first order), but the lag only delays the motion:
+    the distance travelled is exactly v T = 0.1 m/s x 0.5 s = 0.05 m."""
+    from app.ros2_twin import build_twin
+
+    twin = build_twin(load_scenario("open"), participant=Ros2Participant(domain_id=domain))
+    x0 = twin.sim.true_pose.x_m
+    odom = spy(robot, "odom", msgs.Odometry)
+    scans = spy(robot, "scan", msgs.LaserScan, names.SENSOR_DATA)
+    tf_static = spy(robot, "tf_static", msgs.TFMessage, names.TF_STATIC_SUBSCRIBER)
+    cmd = robot.writer("cmd_vel", msgs.Twist, qos=names.CMD_VEL)
+    twin.start()
+    try:
+        wait_until(lambda: cmd.matched_readers() == 1, 10.0, "the twin's /cmd_vel reader")
+        wait_until(lambda: bool(scans.messages()) and bool(tf_static.messages()), 5.0, "scans")
+        cmd.write(codec.twist_msg(Twist2D(0.1, 0.0, 0.0)))
+        wait_until(lambda: twin.status().command_timeouts == 1, 3.0, "the command timeout")
+        time.sleep(0.5)  # ten wheel time constants: the coasting is over
+        st = twin.status()
+        assert st.commands_received == 1 and st.last_command == Twist2D.zero()
+        assert st.true_pose.x_m - x0 == pytest.approx(0.05, abs=2e-4)
+        assert st.true_pose.y_m == pytest.approx(twin.sim.true_pose.y_m)
+        last = codec.odometry_from_msg(odom.messages()[-1], stamp_s=0.0)
+        assert last.pose.x_m - x0 == pytest.approx(0.05, abs=2e-4)
+        scan = scans.messages()[-1]
+        assert codec.check_laserscan(scan) is None and len(scan.ranges) == 2000
+        assert scan.header.frame_id == "laser"
+        link = tf_static.messages()[-1].transforms[0]
+        assert (link.header.frame_id, link.child_frame_id) == ("base_link", "laser")
+    finally:
+        twin.stop()
+    assert not twin.participant.is_open
