@@ -90,13 +90,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--duration-s", type=float, default=None, help="stop after this long (default: never)"
     )
+    parser.add_argument(
+        "--loopback-only",
+        action="store_true",
+        help="Cyclone DDS on the loopback interface only, 127.0.0.1 the only peer (benchmarks)",
+    )
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     try:
-        participant = Ros2Participant(domain_id=args.domain, namespace=args.namespace)
+        participant = Ros2Participant(
+            domain_id=args.domain, namespace=args.namespace, loopback_only=args.loopback_only
+        )
         params = TwinParams(cmd_vel_type=CmdVelType(args.cmd_vel_type))
     except (Ros2NameError, ValueError) as err:
         raise UserError(f"{PROG}: {err}") from None
