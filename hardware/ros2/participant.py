@@ -520,7 +520,10 @@ class Ros2Participant:
                     subs = list(self._subscriptions)
                     self._read_discovery(live)
                 for sub in subs:
-                    sub.drain()
+                    try:
+                        sub.drain()
+                    except Exception as err:  # a handler's failure must not end receiving
+                        sub.handlers.on_reject(Reject.MALFORMED, f"{type(err).__name__}: {err}")
             except DDSException:
                 if self._stop.is_set():
                     return
