@@ -4,15 +4,16 @@ Topics (under `/semg/`, absolute, reliable keep last 10 unless named):
 - `/semg/costmap` nav_msgs/OccupancyGrid: the rolling costmap at `costmap_period_s` (costmap_2d
   costs mapped as Nav2's costmap publisher maps them);
 - `/semg/command_line`, `/semg/reference_trail`, `/semg/trail` nav_msgs/Path;
-- `/semg/markers` visualization_msgs/MarkerArray: l_safe circle, B, theta_obs, pattern and
+- `/semg/markers` visualization_msgs/MarkerArray: l_safe disc, B, theta_obs, pattern and
   stiffness text;
 - `/semg/pattern` std_msgs/UInt8, `/semg/stiffness` (zeta), `/semg/speed` (v, m/s),
   `/semg/closest_obstacle` (l, m), `/semg/theta_obs` (rad), `/semg/l_safe` (m) std_msgs/Float32;
 - `/diagnostics` diagnostic_msgs/DiagnosticArray at `diagnostics_period_s`: source health.
 
-`publish(record, ...)` is called once per tick (or less often) from the loop's thread with the
-tick's record; rates are kept on the record's clock. The costmap's dense costs are expensive
-(the loop never computes them): ask `wants_costmap(t_s)` and pass them only then.
+`publish(record, ...)` takes one tick's record; call it at the rate the markers should update
+(the page's refresh thread, not the loop's: serializing is Python work), the paths, costmap and
+diagnostics go out at their own periods, kept on the record's clock. The costmap's dense costs
+are expensive (the loop never computes them): ask `wants_costmap(t_s)` and pass them only then.
 """
 
 from __future__ import annotations
@@ -38,13 +39,14 @@ STATE_NAMESPACE = "/semg"
 class StatePublisherParams:
     frame_id: str = "odom"  # the loop's global frame: the robot's odometry frame
     costmap_period_s: float = 0.5
+    paths_period_s: float = 0.5  # the command line and the trails
     diagnostics_period_s: float = 1.0
-    trail_length: int = 600  # poses kept in each trail
-    trail_spacing_m: float = 0.02  # a pose joins a trail once it is this far from the last
+    trail_length: int = 400  # poses kept in each trail
+    trail_spacing_m: float = 0.05  # a pose joins a trail once it is this far from the last
     line_ahead_m: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ("costmap_period_s", "diagnostics_period_s"):
+        for name in ("costmap_period_s", "paths_period_s", "diagnostics_period_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.01 <= value <= 60.0):
                 raise ValueError(f"{name}: expected 0.01 .. 60 s, got {value}")
@@ -95,6 +97,7 @@ class StatePublisher:
         self._w: _Writers | None = None
         self._next_costmap_s = -math.inf
         self._next_diagnostics_s = -math.inf
+        self._next_paths_s = -math.inf
         self._trail: deque[Pose2D] = deque(maxlen=self.params.trail_length)
         self._ref_trail: deque[Pose2D] = deque(maxlen=self.params.trail_length)
         self.published = 0
@@ -164,13 +167,17 @@ class StatePublisher:
         self._add(self._trail, record.pose)
         self._add(self._ref_trail, record.ref_pose)
         frame = p.frame_id
-        w.command_line.write(
-            state.command_line_path(record, stamp_s=stamp, frame_id=frame, ahead_m=p.line_ahead_m)
-        )
-        w.trail.write(state.trail_path(list(self._trail), stamp_s=stamp, frame_id=frame))
-        w.reference_trail.write(
-            state.trail_path(list(self._ref_trail), stamp_s=stamp, frame_id=frame)
-        )
+        if t_s >= self._next_paths_s:
+            self._next_paths_s = t_s + p.paths_period_s
+            w.command_line.write(
+                state.command_line_path(
+                    record, stamp_s=stamp, frame_id=frame, ahead_m=p.line_ahead_m
+                )
+            )
+            w.trail.write(state.trail_path(list(self._trail), stamp_s=stamp, frame_id=frame))
+            w.reference_trail.write(
+                state.trail_path(list(self._ref_trail), stamp_s=stamp, frame_id=frame)
+            )
         w.markers.write(
             state.markers(record, safe_distance_m=safe_distance_m, stamp_s=stamp, frame_id=frame)
         )

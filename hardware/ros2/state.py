@@ -7,7 +7,7 @@ import app/, and a record satisfies the protocol as it is):
 
 - the command line (nav_msgs/Path of two poses: from its anchor to `ahead_m` beyond the robot),
   the reference and actual trails (Path);
-- markers (visualization_msgs/MarkerArray): the l_safe circle round the robot, the closest
+- markers (visualization_msgs/MarkerArray): the l_safe disc round the robot, the closest
   obstacle B (a sphere), theta_obs (an arrow from B towards the robot), the NT-Bug pattern and
   the stiffness / speed as text;
 - source health (diagnostic_msgs/DiagnosticArray): one status per source (ERROR when stale,
@@ -97,7 +97,7 @@ class MarkerType(enum.IntEnum):
 
     ARROW = 0
     SPHERE = 2
-    LINE_STRIP = 4
+    CYLINDER = 3
     TEXT_VIEW_FACING = 9
 
 
@@ -107,7 +107,6 @@ class MarkerAction(enum.IntEnum):
 
 
 MARKER_NAMESPACE = "semg"
-SAFE_CIRCLE_SEGMENTS = 64
 _PATTERN_COLOR = {  # the console's colours per pattern, as RGB in [0, 1]
     Pattern.COMPLIANT: (0.20, 0.70, 0.30),
     Pattern.FOLLOW_OUTLINE: (0.95, 0.55, 0.10),
@@ -188,19 +187,13 @@ def markers(
             **fields,  # type: ignore[arg-type]
         )
 
-    ring = [
-        msgs.Point(
-            x=pose.x_m + safe_distance_m * math.cos(a), y=pose.y_m + safe_distance_m * math.sin(a)
-        )
-        for a in (2.0 * math.pi * k / SAFE_CIRCLE_SEGMENTS for k in range(SAFE_CIRCLE_SEGMENTS + 1))
-    ]
-    out = [
+    out = [  # a flat disc: one pose, where a ring of points costs a serializer call each
         marker(
             MarkerId.SAFE_CIRCLE,
-            MarkerType.LINE_STRIP,
-            scale=msgs.Vector3(x=0.02),
-            color=_color((0.9, 0.2, 0.2), 0.8),
-            points=ring,
+            MarkerType.CYLINDER,
+            pose=_pose_msg(pose.x_m, pose.y_m, 0.0),
+            scale=msgs.Vector3(x=2.0 * safe_distance_m, y=2.0 * safe_distance_m, z=0.01),
+            color=_color((0.9, 0.2, 0.2), 0.25),
         )
     ]
     b = obstacle_point(record)

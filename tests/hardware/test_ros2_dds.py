@@ -311,10 +311,9 @@ def test_state_publisher_sends_a_tick_for_rviz(domain: int, robot: Ros2Participa
     assert math.atan2(rec.pose.y_m - b.y, rec.pose.x_m - b.x) == pytest.approx(
         rec.obstacle_bearing_rad
     )
-    ring = markers[state.MarkerId.SAFE_CIRCLE].points
-    assert all(
-        math.hypot(p.x - rec.pose.x_m, p.y - rec.pose.y_m) == pytest.approx(0.55) for p in ring
-    )
+    disc = markers[state.MarkerId.SAFE_CIRCLE]
+    assert (disc.scale.x, disc.scale.y) == (1.1, 1.1)  # diameter 2 l_safe
+    assert (disc.pose.position.x, disc.pose.position.y) == (rec.pose.x_m, rec.pose.y_m)
     assert markers[state.MarkerId.PATTERN_TEXT].text.startswith(f"pattern {int(rec.pattern)}")
     line = spies["line"].messages()[-1].poses
     # the robot's offset from the published line is the record's d
