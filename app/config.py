@@ -2,10 +2,12 @@
 
 Every section maps onto the parameter dataclass of one stage; its defaults are the paper's
 values. Unknown sections or keys, wrong types and out-of-range values are refused with one
-line naming the file and the key (`UserError`, exit code 2).
+line naming the file and the key (`UserError`, exit code 2), e.g.
+`my.toml: safety.speed_limit_mps: expected 0 .. 2 m/s (0 excluded), got 3.0`; the ranges and
+units come from each field's declaration (core.params).
 
 ```toml
-[loop]       # period_s, emg_timeout_s, lidar_timeout_s, base_timeout_s
+[loop]       # period_s, emg_timeout_s, lidar_timeout_s, base_timeout_s, gesture_source, ...
 [stiffness]  # core.emg.StiffnessParams: window_samples, alpha, zeta_min, zeta_max, v_min_mps, ...
 [planner]    # core.ntbug.NTBugParams: planner = "ntbug2", variant = "robust", safe_distance_m, ...
 [costmap]    # core.costmap.CostmapParams
@@ -13,7 +15,18 @@ line naming the file and the key (`UserError`, exit code 2).
 [safety]     # core.safety.SafetyParams
 [robot]      # core.kinematics.MecanumGeometry
 [hardware]   # app.devices.HardwareParams: Myo MACs, RPLIDAR baud / motor / mount, RoboClaw ...
+[gestures]   # core.gestures.GestureParams: the classifier's post-processing and command map
 ```
+
+Rules across sections (`Config` checks them; the message names both keys):
+- One control period: `[loop] period_s` is the tick, and the MPC's model is built for it. A
+  file that leaves out `[mpc] period_s` gets the loop's; one that gives it must give the same.
+- Every timeout is at least one control period: the source timeouts of `[loop]` and the
+  RoboClaw's `[hardware] roboclaw_serial_timeout_s` (after which the controllers stop the
+  wheels: shorter than a period, they would stop between two commands).
+
+`[loop] gesture_source` is the gesture-source mode the loop starts in ("armband poses",
+"classifier" or "buttons only"; core.command.GestureSourceMode); the console can change it.
 """
 
 from __future__ import annotations
@@ -24,55 +37,66 @@ import math
 import tomllib
 import types
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from app.devices import HardwareParams
 from app.errors import UserError
+from core.command import GestureSourceMode
 from core.costmap import CostmapParams
 from core.emg import StiffnessParams
 from core.gestures import GestureParams
 from core.kinematics import MecanumGeometry
 from core.mpc import MpcParams
 from core.ntbug import NTBugParams
+from core.params import ParamError, Ref, check_params, param, show_number
 from core.safety import SafetyParams
 
 
 @dataclass(frozen=True, slots=True)
 class LoopParams:
-    """Control period and the source timeouts after which the safety stage stops the robot."""
+    """Control period, the source timeouts after which the safety stage stops the robot, and
+    the loop's other settings."""
 
-    period_s: float = 0.05  # 0.001 .. 1 s
-    emg_timeout_s: float = 0.25  # each timeout period_s .. 10 s
-    lidar_timeout_s: float = 0.5
-    base_timeout_s: float = 0.25
-    # The reference's velocity may change by at most this per second (see ControlLoop); kept
-    # below SafetyParams.accel_limit_mps2 so that the MPC has room to correct. 0 .. 100 m/s^2.
-    reference_accel_mps2: float = 0.8
-    # The safety stage stops the robot (MPC_FAILURE) once the MPC has failed this many ticks in
-    # a row; fewer are ridden out on the decaying previous command.
-    mpc_failures_to_stop: int = 3
+    period_s: float = param(0.05, lo=0.001, hi=1.0, unit="s", doc="control period (one tick)")
+    emg_timeout_s: float = param(
+        0.25, lo=Ref("period_s"), hi=10.0, unit="s", doc="EMG older than this stops the robot"
+    )
+    lidar_timeout_s: float = param(
+        0.5, lo=Ref("period_s"), hi=10.0, unit="s", doc="a scan older than this stops the robot"
+    )
+    base_timeout_s: float = param(
+        0.25, lo=Ref("period_s"), hi=10.0, unit="s", doc="odometry older than this stops it"
+    )
+    # Kept below SafetyParams.accel_limit_mps2 so that the MPC has room to correct.
+    reference_accel_mps2: float = param(
+        0.8,
+        lo=0.0,
+        lo_open=True,
+        hi=100.0,
+        unit="m/s^2",
+        doc="the reference's velocity changes by at most this per second (see ControlLoop)",
+    )
+    mpc_failures_to_stop: int = param(
+        3,
+        lo=1,
+        hi=100,
+        unit="ticks",
+        doc="MPC failures in a row that stop the robot; fewer ride on the decaying command",
+    )
+    gesture_source: GestureSourceMode = param(
+        GestureSourceMode.ARMBAND, doc="which polled gesture sources set the command at start"
+    )
 
     def __post_init__(self) -> None:
-        if isinstance(self.mpc_failures_to_stop, bool) or not 1 <= self.mpc_failures_to_stop <= 100:
-            raise ValueError(
-                f"mpc_failures_to_stop: expected 1 .. 100 ticks, got {self.mpc_failures_to_stop}"
-            )
-        if not (0.0 < self.reference_accel_mps2 <= 100.0):
-            raise ValueError(
-                f"reference_accel_mps2: expected 0 .. 100 m/s^2, got {self.reference_accel_mps2}"
-            )
-        if not (0.001 <= self.period_s <= 1.0):
-            raise ValueError(f"period_s: expected 0.001 .. 1.0 s, got {self.period_s}")
-        for name in ("emg_timeout_s", "lidar_timeout_s", "base_timeout_s"):
-            value = getattr(self, name)
-            if not (self.period_s <= value <= 10.0):
-                raise ValueError(f"{name}: expected period_s .. 10 s, got {value}")
+        check_params(self)
 
 
 @dataclass(frozen=True, slots=True)
 class Config:
+    """All sections; the rules across sections are in the module docstring."""
+
     loop: LoopParams = field(default_factory=LoopParams)
     stiffness: StiffnessParams = field(default_factory=StiffnessParams)
     planner: NTBugParams = field(default_factory=NTBugParams)
@@ -82,6 +106,22 @@ class Config:
     robot: MecanumGeometry = field(default_factory=MecanumGeometry)
     hardware: HardwareParams = field(default_factory=HardwareParams)
     gestures: GestureParams = field(default_factory=GestureParams)
+
+    def __post_init__(self) -> None:
+        period_s = self.loop.period_s
+        if self.mpc.period_s != period_s:
+            raise ParamError(
+                "mpc.period_s",
+                f"expected loop.period_s ({show_number(period_s)} s), the period its model is "
+                f"built for, got {self.mpc.period_s} (leave it out to follow the loop)",
+            )
+        if self.hardware.roboclaw_serial_timeout_s < period_s:
+            raise ParamError(
+                "hardware.roboclaw_serial_timeout_s",
+                f"expected at least loop.period_s ({show_number(period_s)} s), got "
+                f"{self.hardware.roboclaw_serial_timeout_s} (the controllers would stop the "
+                "wheels between two commands)",
+            )
 
 
 def _type_name(tp: Any) -> str:
@@ -157,7 +197,19 @@ def build_dataclass(cls: type[Any], table: dict[str, Any], where: str) -> Any:
     try:
         return cls(**kwargs)
     except ValueError as err:
-        raise UserError(f"{where}: {err}") from None
+        raise UserError(_located(where, cls, err)) from None
+
+
+def _located(where: str, cls: type[Any], err: ValueError) -> str:
+    """The refusal of `cls` as "<where>.<field>: <problem>" when it names a field (a
+    `ParamError`, or a message that starts with "<field>:"), else "<where>: <message>"."""
+    if isinstance(err, ParamError):
+        return f"{where}.{err.name}: {err.problem}"
+    message = str(err)
+    name = message.partition(":")[0]
+    if name in {f.name for f in dataclasses.fields(cls)}:
+        return f"{where}.{message}"
+    return f"{where}: {message}"
 
 
 def config_from_dict(data: dict[str, Any], source: str) -> Config:
@@ -172,7 +224,13 @@ def config_from_dict(data: dict[str, Any], source: str) -> Config:
         if not isinstance(value, dict):
             raise UserError(f"{source}: {key}: expected a table, got {value!r}")
         sections[key] = build_dataclass(hints[key], value, f"{source}: {key}")
-    return Config(**sections)
+    loop = sections.get("loop", LoopParams())
+    if "period_s" not in data.get("mpc", {}):
+        sections["mpc"] = replace(sections.get("mpc", MpcParams()), period_s=loop.period_s)
+    try:
+        return Config(**sections)
+    except ValueError as err:
+        raise UserError(f"{source}: {err}") from None
 
 
 def load_config(path: str | Path | None) -> Config:

@@ -20,7 +20,11 @@ from typing import Any
 
 from app.errors import UserError
 from core.kinematics import MecanumGeometry
+from core.params import ParamError, check_params, param
 from hardware.interfaces import Base, EmgSource, GestureSource, ScanSource
+from hardware.myo.driver import MyoDriver, MyoRole
+from hardware.roboclaw.driver import RoboClawBase
+from hardware.rplidar.driver import MotorControl, RplidarDriver
 
 
 class DeviceRole(enum.Enum):
@@ -43,65 +47,62 @@ ROBOCLAW_BAUDRATES = (2400, 9600, 19200, 38400, 57600, 115200, 230400, 460800)
 """The packet-serial baud rates a RoboClaw can be set to."""
 
 
+RPLIDAR_BAUDRATES = (115200, 256000, 460800, 1000000)
+"""The baud rates of the RPLIDAR models (115200: A1 / A2, 256000: A3 / S1, ...)."""
+
+
 @dataclass(frozen=True, slots=True)
 class HardwareParams:
     """Settings of the real drivers (config section `[hardware]`)."""
 
-    myo_emg_mac: str = ""  # "" = the first Myo found on that dongle
-    myo_gestures_mac: str = ""
-    myo_connect_timeout_s: float = 5.0
-    rplidar_baudrate: int = 115200  # 256000 for A3 / S1
-    rplidar_motor: str = "dtr"  # "dtr" (A1) or "pwm" (A2-type accessory board)
-    rplidar_mount_xy_m: tuple[float, float] = (0.0, 0.0)  # each -5 .. 5 m from the centre
-    rplidar_mount_yaw_rad: float = 0.0  # -2 pi .. 2 pi
-    rplidar_beams: int = 720
-    roboclaw_front_address: int = 0x80
-    roboclaw_rear_address: int = 0x81
-    roboclaw_counts_per_rev: float = 1440.0  # 1 .. 1e6 encoder counts per wheel turn
-    roboclaw_baudrate: int = 38400  # one of the controller's packet-serial rates
-    roboclaw_serial_timeout_s: float = 0.5
+    myo_emg_mac: str = param("", doc='the EMG armband\'s address; "" = the first Myo found')
+    myo_gestures_mac: str = param("", doc='the gesture armband\'s address; "" = the first found')
+    myo_connect_timeout_s: float = param(
+        5.0, lo=0.5, hi=60.0, unit="s", doc="how long to look for the Myo"
+    )
+    rplidar_baudrate: int = param(
+        115200, choices=RPLIDAR_BAUDRATES, unit="baud", doc="256000 for A3 / S1"
+    )
+    rplidar_motor: str = param(
+        "dtr", choices=("dtr", "pwm"), doc="motor control: dtr (A1) or pwm (A2-type board)"
+    )
+    rplidar_mount_xy_m: tuple[float, float] = param(
+        (0.0, 0.0), lo=-5.0, hi=5.0, unit="m", doc="the laser's position in the robot frame"
+    )
+    rplidar_mount_yaw_rad: float = param(
+        0.0, lo=-math.tau, hi=math.tau, unit="rad", doc="the laser's yaw in the robot frame"
+    )
+    rplidar_beams: int = param(720, lo=90, hi=8000, doc="beams per revolution (resampled)")
+    roboclaw_front_address: int = param(
+        0x80, lo=0x80, hi=0x87, doc="packet-serial address of the front controller, 0x80 .. 0x87"
+    )
+    roboclaw_rear_address: int = param(
+        0x81, lo=0x80, hi=0x87, doc="packet-serial address of the rear controller, 0x80 .. 0x87"
+    )
+    roboclaw_counts_per_rev: float = param(
+        1440.0, lo=1.0, hi=1e6, unit="counts", doc="encoder counts per wheel turn"
+    )
+    roboclaw_baudrate: int = param(
+        38400,
+        choices=ROBOCLAW_BAUDRATES,
+        unit="baud",
+        doc="one of the controller's packet-serial rates",
+    )
+    roboclaw_serial_timeout_s: float = param(
+        0.5,
+        lo=0.1,
+        hi=25.0,
+        unit="s",
+        doc="the controllers stop the wheels after this much silence (their range)",
+    )
 
     def __post_init__(self) -> None:
-        if self.rplidar_motor not in ("dtr", "pwm"):
-            raise ValueError(f"rplidar_motor: expected 'dtr' or 'pwm', got {self.rplidar_motor!r}")
-        if self.rplidar_baudrate not in (115200, 256000, 460800, 1000000):
-            raise ValueError(
-                f"rplidar_baudrate: expected 115200, 256000, 460800 or 1000000, "
-                f"got {self.rplidar_baudrate}"
-            )
-        for name in ("roboclaw_front_address", "roboclaw_rear_address"):
-            value = getattr(self, name)
-            if not 0x80 <= value <= 0x87:
-                raise ValueError(f"{name}: expected 0x80 .. 0x87 (128 .. 135), got {value}")
+        check_params(self)
         if self.roboclaw_front_address == self.roboclaw_rear_address:
-            raise ValueError("roboclaw_rear_address: must differ from roboclaw_front_address")
-        if not 1.0 <= self.roboclaw_counts_per_rev <= 1e6:
-            raise ValueError(
-                f"roboclaw_counts_per_rev: expected 1 .. 1e6, got {self.roboclaw_counts_per_rev}"
-            )
-        if self.roboclaw_baudrate not in ROBOCLAW_BAUDRATES:
-            raise ValueError(
-                f"roboclaw_baudrate: expected one of {', '.join(map(str, ROBOCLAW_BAUDRATES))}, "
-                f"got {self.roboclaw_baudrate}"
-            )
-        if not -math.tau <= self.rplidar_mount_yaw_rad <= math.tau:
-            raise ValueError(
-                f"rplidar_mount_yaw_rad: expected -6.283 .. 6.283 rad, "
-                f"got {self.rplidar_mount_yaw_rad}"
-            )
-        for i, value in enumerate(self.rplidar_mount_xy_m):
-            if not (math.isfinite(value) and -5.0 <= value <= 5.0):
-                raise ValueError(f"rplidar_mount_xy_m[{i}]: expected -5 .. 5 m, got {value}")
-        if not 0.1 <= self.roboclaw_serial_timeout_s <= 25.0:
-            raise ValueError(
-                "roboclaw_serial_timeout_s: expected 0.1 .. 25.0 s (the controller's range), "
-                f"got {self.roboclaw_serial_timeout_s}"
-            )
-        if not 90 <= self.rplidar_beams <= 8000:
-            raise ValueError(f"rplidar_beams: expected 90 .. 8000, got {self.rplidar_beams}")
-        if not 0.5 <= self.myo_connect_timeout_s <= 60.0:
-            raise ValueError(
-                f"myo_connect_timeout_s: expected 0.5 .. 60 s, got {self.myo_connect_timeout_s}"
+            raise ParamError(
+                "roboclaw_rear_address",
+                f"expected another address than roboclaw_front_address "
+                f"({self.roboclaw_front_address}), got {self.roboclaw_rear_address}",
             )
 
 
@@ -252,10 +253,6 @@ def build_devices(
     clock: Callable[[], float],
 ) -> RealDevices:
     """Construct (not open) the real drivers; two Myo roles on one port share one driver."""
-    from hardware.myo.driver import MyoDriver, MyoRole
-    from hardware.roboclaw.driver import RoboClawBase
-    from hardware.rplidar.driver import MotorControl, RplidarDriver
-
     for spec in specs.values():
         if not spec.simulated:
             check_port(spec)

@@ -19,7 +19,6 @@ Choices the paper leaves open, made here:
 
 from __future__ import annotations
 
-import enum
 import math
 import queue
 import time
@@ -29,7 +28,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from app.config import Config
-from core.command import Command, CommandState, apply_command, command_for_gesture
+from core.command import (
+    Command,
+    CommandState,
+    GestureSourceMode,
+    apply_command,
+    command_for_gesture,
+    gesture_passes,
+)
 from core.costmap import ClosestObstacle, RollingCostmap
 from core.emg import StiffnessEstimator, StiffnessParams
 from core.escape import MapHistory, SideChoice
@@ -92,30 +98,10 @@ class CalibrateStiffness:
     client: str = ""
 
 
-class GestureSourceMode(enum.Enum):
-    """Which polled gesture sources set the command (on-screen buttons and scripts always do)."""
-
-    ARMBAND = "armband poses"
-    CLASSIFIER = "classifier"
-    BUTTONS = "buttons only"
-
-
 @dataclass(frozen=True, slots=True)
 class SetGestureSource:
     mode: GestureSourceMode
     client: str = ""
-
-
-def gesture_passes(event: GestureEvent, mode: GestureSourceMode) -> bool:
-    """A stop (double tap) passes from every source; armband poses only in ARMBAND mode,
-    classifier events only in CLASSIFIER mode; buttons and scripts always."""
-    if command_for_gesture(event.gesture) is Command.STOP:
-        return True
-    if event.origin is GestureOrigin.ARMBAND:
-        return mode is GestureSourceMode.ARMBAND
-    if event.origin is GestureOrigin.CLASSIFIER:
-        return mode is GestureSourceMode.CLASSIFIER
-    return True
 
 
 @dataclass(frozen=True, slots=True)
@@ -231,7 +217,7 @@ class ControlLoop:
         self.safety = SafetyStage(config.safety)
         self.command_state = CommandState()
         self.estopped = False
-        self.gesture_mode = GestureSourceMode.ARMBAND
+        self.gesture_mode: GestureSourceMode = config.loop.gesture_source
         self.tick_count = 0
         self.overruns = 0
         self._pose = Pose2D(0.0, 0.0, 0.0)
@@ -368,8 +354,10 @@ class ControlLoop:
             # revolution) leaves a blind sector: like a blind scan, it does not keep lidar fresh.
             span = scan.n_beams * abs(scan.angle_increment_rad)
             self._scan_span_rad = max(self._scan_span_rad, span)
-            if _sees_anything(scan) and span >= _MIN_SCAN_SPAN * self._scan_span_rad:
+            full_view = _sees_anything(scan) and span >= _MIN_SCAN_SPAN * self._scan_span_rad
+            if full_view:
                 self._last_seeing_scan_s = scan.stamp_s
+            self.safety.observe_scan(scan, full_view=full_view)  # the hard stop's raw input
         health, stale = self._health(now_s)
 
         # command: the last accepted gesture wins, except that STOP always wins
@@ -451,9 +439,6 @@ class ControlLoop:
             dt_s=dt,
             estopped=self.estopped,
             stale=stale,
-            obstacle_distance_m=closest.distance_m,
-            obstacle_bearing_rad=closest.bearing_rad,
-            heading_rad=pose.heading_rad,
         )
 
         # write: the base once

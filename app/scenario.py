@@ -46,6 +46,7 @@ import numpy as np
 from app.errors import UserError
 from core.escape import EscapeSide
 from core.ntbug import NTBugParams
+from core.params import ParamError, Spec, check_params, check_value, param
 from core.types import Gesture, Pose2D
 from hardware.sim.lidar import LidarParams
 from hardware.sim.sources import ScriptedEvent
@@ -60,17 +61,18 @@ SCENARIO_DIR = Path(__file__).resolve().parent.parent / "static" / "scenarios"
 class RobotSpec:
     """Start position (heading 0), footprint radius for collisions, odometry noise (0 = off)."""
 
-    start_xy_m: tuple[float, float] = (0.0, 0.0)
-    radius_m: float = 0.2
-    odom_noise_std: float = 0.0
+    start_xy_m: tuple[float, float] = param(
+        (0.0, 0.0), unit="m", doc="start position in the world (heading 0)"
+    )
+    radius_m: float = param(
+        0.2, lo=0.0, lo_open=True, hi=5.0, unit="m", doc="footprint circle for collision checks"
+    )
+    odom_noise_std: float = param(
+        0.0, lo=0.0, hi=1.0, doc="odometry error per metre travelled, a fraction (0: exact)"
+    )
 
     def __post_init__(self) -> None:
-        if len(self.start_xy_m) != 2 or not all(math.isfinite(v) for v in self.start_xy_m):
-            raise ValueError(f"start_xy_m: expected two finite numbers, got {self.start_xy_m!r}")
-        if not (math.isfinite(self.radius_m) and 0.0 < self.radius_m <= 5.0):
-            raise ValueError(f"radius_m: expected 0 < radius_m <= 5 m, got {self.radius_m!r}")
-        if not (math.isfinite(self.odom_noise_std) and 0.0 <= self.odom_noise_std <= 1.0):
-            raise ValueError(f"odom_noise_std: expected 0 .. 1, got {self.odom_noise_std!r}")
+        check_params(self)
 
     @property
     def start_pose(self) -> Pose2D:
@@ -95,12 +97,15 @@ class PlannerOverrides:
         NTBugParams(**given)  # raises ValueError naming the field
 
 
+DURATION_S = Spec(doc="simulated length of the run", lo=0.0, lo_open=True, hi=24 * 3600.0, unit="s")
+
+
 @dataclass(frozen=True, slots=True)
 class Scenario:
     """One parsed scenario. obstacles and operator are in file order (operator by time)."""
 
     name: str
-    duration_s: float
+    duration_s: float  # DURATION_S
     robot: RobotSpec = field(default_factory=RobotSpec)
     description: str = ""
     laser: LidarParams = field(default_factory=LidarParams)
@@ -111,9 +116,8 @@ class Scenario:
 
     def __post_init__(self) -> None:
         if not self.name.strip():
-            raise ValueError("name: must not be empty")
-        if not (math.isfinite(self.duration_s) and 0.0 < self.duration_s <= 24 * 3600.0):
-            raise ValueError(f"duration_s: expected 0 < duration_s <= 86400, got {self.duration_s}")
+            raise ParamError("name", "must not be empty")
+        check_value("duration_s", self.duration_s, DURATION_S)
 
 
 def builtin_scenarios() -> list[str]:
@@ -168,7 +172,7 @@ _TOP_KEYS = (
     "obstacles",
     "operator",
 )
-_ROBOT_KEYS = ("start_xy_m", "radius_m", "odom_noise_std")
+_ROBOT_KEYS = tuple(f.name for f in dataclasses.fields(RobotSpec))
 _LASER_KEYS = tuple(f.name for f in dataclasses.fields(LidarParams))
 _PLANNER_KEYS = tuple(f.name for f in dataclasses.fields(PlannerOverrides))
 _OBSTACLE_KEYS = ("polygon_m", "velocity_mps", "appear_s")
@@ -248,25 +252,18 @@ class _Parser:
         return [self.xy(v, f"{key}[{i}]") for i, v in enumerate(value)]
 
     def build(self, cls: Any, kwargs: dict[str, Any], where: str) -> Any:
-        """cls(**kwargs), turning its ValueError into a refusal that names the key. Both message
-        forms of the parameter classes are understood: "field: problem" and
-        "Cls.field=value: problem" (the latter becomes "problem, got value")."""
+        """cls(**kwargs), turning its ValueError into a refusal that names the key: a
+        `ParamError`'s field, or a message of the form "field: problem"."""
         try:
             return cls(**kwargs)
+        except ParamError as err:
+            raise self.fail(f"{where}.{err.name}", err.problem) from None
         except ValueError as err:
             message = str(err)
-            names = [f.name for f in dataclasses.fields(cls)]
-            for name in names:
-                key = f"{where}.{name}" if where else name
-                if message.startswith(f"{name}:"):
-                    raise self.fail(key, message[len(name) + 1 :].strip()) from None
-                prefix = f"{cls.__name__}.{name}="
-                if message.startswith(prefix):
-                    value, _, problem = message[len(prefix) :].partition(": ")
-                    raise self.fail(
-                        key, f"{problem}, got {value}" if problem else message
-                    ) from None
-            raise self.fail(where or "scenario", message) from None
+            name, _, problem = message.partition(":")
+            if name in {f.name for f in dataclasses.fields(cls)}:
+                raise self.fail(f"{where}.{name}", problem.strip()) from None
+            raise self.fail(where, message) from None
 
 
 def _show(value: Any) -> str:
@@ -293,8 +290,10 @@ def scenario_from_dict(data: dict[str, Any], source: str) -> Scenario:
         raise p.fail("name", "must not be empty")
     description = p.string(data.get("description", ""), "description")
     duration_s = p.number(data["duration_s"], "duration_s")
-    if not 0.0 < duration_s <= 24 * 3600.0:
-        raise p.fail("duration_s", f"expected 0 < duration_s <= 86400 s, got {duration_s}")
+    try:
+        check_value("duration_s", duration_s, DURATION_S)
+    except ParamError as err:
+        raise p.fail(err.name, err.problem) from None
 
     robot_table = p.table(data["robot"], "robot")
     p.keys(robot_table, "robot", allowed=_ROBOT_KEYS, required=("start_xy_m",))

@@ -8,6 +8,9 @@ Choice (the paper is silent): a direction command re-anchors the command line at
 position only when it *changes* the commanded direction (or follows a stop); repeating the
 direction that is already active keeps the current line, so a twitchy classifier or a pose that
 the armband reports twice cannot reset the NT-Bug progress.
+
+Which gesture sources may set the command is a mode (`GestureSourceMode`, chosen in the console
+or by the config's `[loop] gesture_source`); a stop passes from every source.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import enum
 import math
 from dataclasses import dataclass
 
-from core.types import Gesture, Pose2D
+from core.types import Gesture, GestureEvent, GestureOrigin, Pose2D
 
 
 class Command(enum.Enum):
@@ -52,6 +55,26 @@ GESTURE_COMMAND: dict[Gesture, Command | None] = {
 def command_for_gesture(gesture: Gesture) -> Command | None:
     """The command a gesture issues; None (no new command) for rest."""
     return GESTURE_COMMAND[gesture]
+
+
+class GestureSourceMode(enum.Enum):
+    """Which polled gesture sources set the command (on-screen buttons and scripts always do)."""
+
+    ARMBAND = "armband poses"
+    CLASSIFIER = "classifier"
+    BUTTONS = "buttons only"
+
+
+def gesture_passes(event: GestureEvent, mode: GestureSourceMode) -> bool:
+    """A stop (double tap) passes from every source; armband poses only in ARMBAND mode,
+    classifier events only in CLASSIFIER mode; buttons and scripts always."""
+    if command_for_gesture(event.gesture) is Command.STOP:
+        return True
+    if event.origin is GestureOrigin.ARMBAND:
+        return mode is GestureSourceMode.ARMBAND
+    if event.origin is GestureOrigin.CLASSIFIER:
+        return mode is GestureSourceMode.CLASSIFIER
+    return True
 
 
 @dataclass(frozen=True, slots=True)

@@ -56,6 +56,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from core.params import Ref, check_params, param
 from core.types import Pose2D, Scan
 
 _TWO_PI = 2.0 * math.pi
@@ -77,54 +78,48 @@ class Cost(enum.IntEnum):
 class CostmapParams:
     """Rolling-window size and costmap_2d inflation parameters.
 
-    width_m / height_m: window size, rounded to whole cells of resolution_m.
-    inscribed_radius_m: cells within it of a lethal cell cost INSCRIBED_INFLATED_OBSTACLE.
-    inflation_radius_m: cells at distance r with inscribed < r <= inflation radius cost
-        int(252 * exp(-cost_scaling_factor * (r - inscribed_radius_m))); farther cells are free.
-    cost_scaling_factor: costmap_2d's k, in 1/m.
-    clear_no_return: a no-return beam (inf or >= range_max_m) clears up to range_max_m.
+    Cells at distance r from a lethal cell with inscribed_radius_m < r <= inflation_radius_m
+    cost int(252 * exp(-cost_scaling_factor * (r - inscribed_radius_m))); farther cells are free.
     """
 
-    width_m: float = 6.0
-    height_m: float = 6.0
-    resolution_m: float = 0.025
-    inscribed_radius_m: float = 0.2  # 0 .. inflation_radius_m
-    inflation_radius_m: float = 0.55  # inscribed_radius_m .. 10 m
-    cost_scaling_factor: float = 10.0  # 0 .. 1000 1/m
-    clear_no_return: bool = True
+    width_m: float = param(
+        6.0,
+        lo=Ref("resolution_m", 2.0),
+        hi=100.0,
+        unit="m",
+        doc="window width, rounded to whole cells",
+    )
+    height_m: float = param(
+        6.0,
+        lo=Ref("resolution_m", 2.0),
+        hi=100.0,
+        unit="m",
+        doc="window height, rounded to whole cells",
+    )
+    resolution_m: float = param(0.025, lo=0.0, lo_open=True, hi=1.0, unit="m", doc="side of a cell")
+    inscribed_radius_m: float = param(
+        0.2,
+        lo=0.0,
+        hi=10.0,
+        unit="m",
+        doc="cells within it of a lethal cell cost INSCRIBED_INFLATED_OBSTACLE",
+    )
+    inflation_radius_m: float = param(
+        0.55,
+        lo=Ref("inscribed_radius_m"),
+        hi=10.0,
+        unit="m",
+        doc="cells farther than this from every lethal cell are free",
+    )
+    cost_scaling_factor: float = param(
+        10.0, lo=0.0, hi=1000.0, unit="1/m", doc="costmap_2d's k, the decay of the inflation"
+    )
+    clear_no_return: bool = param(
+        True, doc="a no-return beam (inf or >= range_max_m) clears up to range_max_m"
+    )
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.resolution_m) and 0.0 < self.resolution_m <= 1.0):
-            raise ValueError(f"resolution_m = {self.resolution_m!r}: must be in (0, 1] m")
-        for name in ("width_m", "height_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 2.0 * self.resolution_m <= value <= 100.0):
-                raise ValueError(
-                    f"{name} = {value!r}: must be in [2 * resolution_m, 100] m "
-                    f"= [{2.0 * self.resolution_m}, 100] m"
-                )
-        if not (math.isfinite(self.inscribed_radius_m) and self.inscribed_radius_m >= 0.0):
-            raise ValueError(f"inscribed_radius_m = {self.inscribed_radius_m!r}: must be >= 0 m")
-        if not (
-            math.isfinite(self.inflation_radius_m)
-            and self.inflation_radius_m >= self.inscribed_radius_m
-        ):
-            raise ValueError(
-                f"inflation_radius_m = {self.inflation_radius_m!r}: must be finite and "
-                f">= inscribed_radius_m = {self.inscribed_radius_m}"
-            )
-        if not (math.isfinite(self.cost_scaling_factor) and self.cost_scaling_factor >= 0.0):
-            raise ValueError(
-                f"cost_scaling_factor = {self.cost_scaling_factor!r}: must be finite and >= 0 1/m"
-            )
-        if not self.inflation_radius_m <= 10.0:
-            raise ValueError(
-                f"inflation_radius_m: expected 0 .. 10 m, got {self.inflation_radius_m}"
-            )
-        if not self.cost_scaling_factor <= 1000.0:
-            raise ValueError(
-                f"cost_scaling_factor: expected 0 .. 1000 1/m, got {self.cost_scaling_factor}"
-            )
+        check_params(self)
 
     @property
     def nx(self) -> int:

@@ -31,6 +31,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
+from core.params import Spec, check_params, check_value, param
+
 FORMAT_VERSION = 1
 MODEL_KIND = "lda"
 FEATURE_KINDS = ("mav", "zc", "ssc", "wl")
@@ -48,19 +50,7 @@ DEFAULT_COMMAND_MAP: Mapping[str, str] = MappingProxyType(
 )
 
 
-def _require_int(name: str, value: object, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
-
-
-def _require_real(name: str, value: object, lo: float, hi: float, *, lo_open: bool) -> None:
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if ok:
-        v = float(value)  # type: ignore[arg-type]
-        ok = (v > lo if lo_open else v >= lo) and v <= hi
-    if not ok:
-        bracket = "(" if lo_open else "["
-        raise ValueError(f"{name} must be in {bracket}{lo}, {hi}], got {value!r}")
+_SHRINKAGE = Spec(doc="Ledoit-Wolf shrinkage intensity, forced", lo=0.0, hi=1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,20 +61,17 @@ class FeatureParams:
     ssc_threshold: a slope sign change counts only if (x_k - x_k-1)(x_k - x_k+1) >= it.
     """
 
-    window_samples: int = 50
-    increment_samples: int = 10
-    zc_threshold: float = 3.0
-    ssc_threshold: float = 3.0
-    n_channels: int = 8
-    sample_rate_hz: float = 200.0
+    window_samples: int = param(50, lo=3, unit="samples", doc="length of a window")
+    increment_samples: int = param(10, lo=1, unit="samples", doc="a new window every this many")
+    zc_threshold: float = param(3.0, lo=0.0, hi=1e9, doc="noise threshold of a zero crossing")
+    ssc_threshold: float = param(3.0, lo=0.0, hi=1e9, doc="noise threshold of a slope change")
+    n_channels: int = param(8, lo=1, doc="EMG channels")
+    sample_rate_hz: float = param(
+        200.0, lo=0.0, lo_open=True, hi=1e6, unit="Hz", doc="EMG sample rate"
+    )
 
     def __post_init__(self) -> None:
-        _require_int("window_samples", self.window_samples, 3)
-        _require_int("increment_samples", self.increment_samples, 1)
-        _require_int("n_channels", self.n_channels, 1)
-        _require_real("zc_threshold", self.zc_threshold, 0.0, 1e9, lo_open=False)
-        _require_real("ssc_threshold", self.ssc_threshold, 0.0, 1e9, lo_open=False)
-        _require_real("sample_rate_hz", self.sample_rate_hz, 0.0, 1e6, lo_open=True)
+        check_params(self)
 
     @property
     def n_features(self) -> int:
@@ -110,35 +97,31 @@ class FeatureParams:
 
 @dataclass(frozen=True, slots=True)
 class PostParams:
-    """Live post-processing. reject_below: windows whose best probability is below it abstain;
-    vote_windows: a class needs a strict majority of the last vote_windows windows; hold_s: a
-    direction class must stay the voted class this long before its command is issued."""
+    """Live post-processing. A class needs a strict majority of the last vote_windows windows;
+    a direction class must stay the voted class for hold_s before its command is issued."""
 
-    reject_below: float = 0.6
-    vote_windows: int = 5
-    hold_s: float = 0.3
+    reject_below: float = param(
+        0.6, lo=0.0, hi=1.0, doc="windows whose best probability is below it abstain"
+    )
+    vote_windows: int = param(5, lo=1, hi=100, unit="windows", doc="length of the majority vote")
+    hold_s: float = param(
+        0.3, lo=0.0, hi=3600.0, unit="s", doc="a direction must hold this long to be issued"
+    )
 
     def __post_init__(self) -> None:
-        _require_real("reject_below", self.reject_below, 0.0, 1.0, lo_open=False)
-        _require_int("vote_windows", self.vote_windows, 1)
-        if self.vote_windows > 100:
-            raise ValueError(f"vote_windows must be an int in 1 .. 100, got {self.vote_windows}")
-        _require_real("hold_s", self.hold_s, 0.0, 3600.0, lo_open=False)
+        check_params(self)
 
 
 @dataclass(frozen=True, slots=True)
-class GestureParams:
-    """The config's [gestures] section: live post-processing (see PostParams) and the class ->
-    command map. commands: "class=command" entries over DEFAULT_COMMAND_MAP, e.g.
+class GestureParams(PostParams):
+    """The config's [gestures] section: live post-processing (the fields of PostParams) and the
+    class -> command map. commands: "class=command" entries over DEFAULT_COMMAND_MAP, e.g.
     ("thumbs_up=left", "wave_in=none"); command one of COMMANDS."""
 
-    reject_below: float = 0.6
-    vote_windows: int = 5
-    hold_s: float = 0.3
-    commands: tuple[str, ...] = ()
+    commands: tuple[str, ...] = param((), doc='"class=command" entries over the default map')
 
     def __post_init__(self) -> None:
-        self.post()
+        check_params(self)
         self.command_map()
 
     def post(self) -> PostParams:
@@ -312,7 +295,7 @@ class LdaModel:
                 f"{dict(zip(class_names, counts.tolist(), strict=False))}"
             )
         if shrinkage is not None:
-            _require_real("shrinkage", shrinkage, 0.0, 1.0, lo_open=False)
+            check_value("shrinkage", shrinkage, _SHRINKAGE)
         mean = xs.mean(axis=0)
         scale = xs.std(axis=0)
         scale = np.where(scale > 1e-12, scale, 1.0)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from core.params import check_params, param
 from core.types import Twist2D
 
 
@@ -39,19 +40,21 @@ class WheelIndex(enum.IntEnum):
 class MecanumGeometry:
     """Wheel radius and the half-distances from the chassis centre to the wheel contact points."""
 
-    wheel_radius_m: float = 0.05  # 0 .. 1 m
-    half_length_m: float = 0.2  # lx: centre to front axle, 0 .. 5 m
-    half_width_m: float = 0.2  # ly: centre to a wheel's mid-plane, sideways, 0 .. 5 m
+    wheel_radius_m: float = param(0.05, lo=0.0, lo_open=True, hi=1.0, unit="m", doc="r")
+    half_length_m: float = param(
+        0.2, lo=0.0, lo_open=True, hi=5.0, unit="m", doc="lx: centre to the front axle"
+    )
+    half_width_m: float = param(
+        0.2,
+        lo=0.0,
+        lo_open=True,
+        hi=5.0,
+        unit="m",
+        doc="ly: centre to a wheel's mid-plane, sideways",
+    )
 
     def __post_init__(self) -> None:
-        for name in ("wheel_radius_m", "half_length_m", "half_width_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"MecanumGeometry.{name}={value!r}: must be finite and > 0")
-        for name, hi in (("wheel_radius_m", 1.0), ("half_length_m", 5.0), ("half_width_m", 5.0)):
-            value = getattr(self, name)
-            if not value <= hi:
-                raise ValueError(f"{name}: expected 0 .. {hi} m, got {value}")
+        check_params(self)
 
     @property
     def lever_m(self) -> float:

@@ -46,6 +46,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from core.angles import wrap
+from core.params import Ref, check_params, param
 from core.types import Pose2D, Twist2D
 
 N_STATE = 3  # [x_e, y_e, theta_e]
@@ -54,63 +55,48 @@ N_INPUT = 3  # u, one entry per state
 
 @dataclass(frozen=True, slots=True)
 class MpcParams:
-    """MPC tuning; the defaults are the paper's (T is not given: 0.05 s fits its figures)."""
+    """MPC tuning; the defaults are the paper's (T is not given: 0.05 s fits its figures).
 
-    period_s: float = 0.05  # T, 0.001 .. 1 s
-    horizon: int = 3  # Phi, prediction horizon (steps), 1 .. 100
-    control_horizon: int = 2  # Psi, number of free increments du, 1 .. horizon
-    q_weight: float = 2000.0  # Lambda_Q = q I, 1e-6 .. 1e6
-    r_weight: float = 40.0  # Lambda_R = r I, 1e-6 .. 1e6
-    # |u| bound, each entry (m/s for the first two, rad/s for the third), 0 .. 10
-    u_max: float = 1.5
-    du_max: float = 10.0  # |du| bound per step, each entry, 0 .. 100
-    xe_max: float = 10.0  # |X_e| bound on the predicted states, each entry (m, m, rad), 0 .. 100
-    max_iter: int = 200  # OSQP iterations per solve, 1 .. 100000
-    # OSQP tolerances, 1e-12 .. 1: tight enough to match the closed form to ~1e-7
-    eps_abs: float = 1e-7
-    eps_rel: float = 1e-7
-    # OSQP checks convergence every this many iterations, 1 .. 10000
-    check_termination: int = 5
-    failure_decay: float = 0.5  # on a failed solve: applied twist = previous twist * decay
+    The OSQP tolerances default to 1e-7, tight enough for the solution to match the closed
+    form of the unconstrained problem (tests/core/test_mpc.py).
+    """
+
+    period_s: float = param(0.05, lo=0.001, hi=1.0, unit="s", doc="T, the model's time step")
+    horizon: int = param(3, lo=1, hi=100, unit="steps", doc="Phi, the prediction horizon")
+    control_horizon: int = param(
+        2, lo=1, hi=Ref("horizon"), unit="steps", doc="Psi, the number of free increments du"
+    )
+    q_weight: float = param(2000.0, lo=1e-6, hi=1e6, doc="Lambda_Q = q I, the state weight")
+    r_weight: float = param(40.0, lo=1e-6, hi=1e6, doc="Lambda_R = r I, the increment weight")
+    u_max: float = param(
+        1.5,
+        lo=0.0,
+        lo_open=True,
+        hi=10.0,
+        doc="|u| bound, each entry (m/s for the first two, rad/s for the third)",
+    )
+    du_max: float = param(
+        10.0, lo=0.0, lo_open=True, hi=100.0, doc="|du| bound per step, each entry"
+    )
+    xe_max: float = param(
+        10.0,
+        lo=0.0,
+        lo_open=True,
+        hi=100.0,
+        doc="|X_e| bound on the predicted states, each entry (m, m, rad)",
+    )
+    max_iter: int = param(200, lo=1, hi=100000, doc="OSQP iterations per solve")
+    eps_abs: float = param(1e-7, lo=1e-12, hi=1.0, doc="OSQP absolute tolerance")
+    eps_rel: float = param(1e-7, lo=1e-12, hi=1.0, doc="OSQP relative tolerance")
+    check_termination: int = param(
+        5, lo=1, hi=10000, doc="OSQP checks convergence every this many iterations"
+    )
+    failure_decay: float = param(
+        0.5, lo=0.0, hi=1.0, doc="on a failed solve: applied twist = previous twist * decay"
+    )
 
     def __post_init__(self) -> None:
-        positive = ("period_s", "q_weight", "r_weight", "u_max", "du_max", "xe_max")
-        for name in (*positive, "eps_abs", "eps_rel"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"MpcParams.{name}={value!r}: must be finite and > 0")
-        if self.horizon < 1:
-            raise ValueError(f"MpcParams.horizon={self.horizon!r}: must be >= 1")
-        if not 1 <= self.control_horizon <= self.horizon:
-            raise ValueError(
-                f"MpcParams.control_horizon={self.control_horizon!r}: "
-                f"must be in [1, horizon={self.horizon}]"
-            )
-        if self.max_iter < 1:
-            raise ValueError(f"MpcParams.max_iter={self.max_iter!r}: must be >= 1")
-        if self.check_termination < 1:
-            raise ValueError(
-                f"MpcParams.check_termination={self.check_termination!r}: must be >= 1"
-            )
-        if not 0.0 <= self.failure_decay <= 1.0:
-            raise ValueError(f"MpcParams.failure_decay={self.failure_decay!r}: must be in [0, 1]")
-        bounds = (
-            ("period_s", 0.001, 1.0),
-            ("horizon", 1, 100),
-            ("q_weight", 1e-6, 1e6),
-            ("r_weight", 1e-6, 1e6),
-            ("u_max", 0.0, 10.0),
-            ("du_max", 0.0, 100.0),
-            ("xe_max", 0.0, 100.0),
-            ("max_iter", 1, 100000),
-            ("eps_abs", 1e-12, 1.0),
-            ("eps_rel", 1e-12, 1.0),
-            ("check_termination", 1, 10000),
-        )
-        for name, lo, hi in bounds:
-            value = getattr(self, name)
-            if not lo <= value <= hi:
-                raise ValueError(f"{name}: expected {lo} .. {hi}, got {value}")
+        check_params(self)
 
 
 class SolveStatus(enum.Enum):

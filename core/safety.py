@@ -11,16 +11,22 @@ Order of the rules in `SafetyStage.apply` (each sees the previous one's output):
 4. Acceleration limit: the change of (vx, vy) from the previous output is at most
    accel_limit_mps2 * dt_s (vector norm). Output and previous output both lie inside the
    speed disc, so the limited output does too.
-5. Hard stop: closer than hard_stop_distance_m to the closest obstacle, the component of
-   (vx, vy) that points towards it is removed (motion away from or along it stays). This can
-   only shrink the vector, so it keeps rule 3, and it runs last so that nothing reintroduces
-   an approach; it may exceed the acceleration limit, as a stop does.
+5. Hard stop: when the nearest laser return is closer to the base origin than
+   footprint_radius_m + hard_stop_distance_m, the component of (vx, vy) that points towards it
+   is removed (motion away from or along it stays). This can only shrink the vector, so it
+   keeps rule 3, and it runs last so that nothing reintroduces an approach; it may exceed the
+   acceleration limit, as a stop does.
 
-The obstacle direction follows the notes: obstacle_bearing_rad is theta_obs, the global-frame
-direction of the vector *from* the obstacle *to* the robot; the direction towards the obstacle
-is theta_obs + pi, rotated into the body frame with the robot's heading. No obstacle is
-obstacle_distance_m = inf (the bearing is then ignored); a close obstacle with an undefined
-(non-finite) bearing removes all linear motion.
+The hard stop reads the raw scan, not the costmap the planner reads, so that one defect of the
+map (a clearing bug, a wrong pose) cannot blind both (nav2's collision_monitor reads its raw
+sources for the same reason). `observe_scan` is given every scan the loop receives; the stage
+keeps the nearest valid return (core.types.Scan.valid_mask: finite, inside (max(range_min_m,
+0), range_max_m)) in the base frame, mount offset applied, of the newest full-view scan and of
+any newer partial one (a scan that missed part of the revolution or saw nothing), and uses the
+closer of the two until the next scan. Ticks between scans use that cache; when scans stop
+coming the loop's lidar timeout stops the robot (rule 1). Directions are in the base frame at
+the time of the scan. A return at the base origin has no direction and removes all linear
+motion.
 """
 
 from __future__ import annotations
@@ -29,7 +35,10 @@ import enum
 import math
 from dataclasses import dataclass
 
-from core.types import Twist2D
+import numpy as np
+
+from core.params import check_params, param
+from core.types import Scan, Twist2D
 
 
 class StopReason(enum.Flag):
@@ -62,34 +71,75 @@ class SafetyParams:
 
     speed_limit_mps = 0.2: the sEMG speed tops out at v_max = 0.15 m/s (eq. 5) and the MPC adds
     a tracking correction on top; 0.05 m/s of headroom lets it correct without being clipped
-    in normal operation while still bounding a runaway controller.
+    in normal operation while still bounding a runaway controller. The hard stop acts at
+    footprint_radius_m + hard_stop_distance_m from the base origin (0.25 m by default).
     """
 
-    speed_limit_mps: float = 0.2  # 0 .. 2 m/s
-    accel_limit_mps2: float = 1.0  # 0 .. 100 m/s^2
-    yaw_rate_limit_radps: float = 0.5  # 0 .. 10 rad/s
-    hard_stop_distance_m: float = 0.25  # 0 .. 5 m
+    speed_limit_mps: float = param(
+        0.2, lo=0.0, lo_open=True, hi=2.0, unit="m/s", doc="top linear speed (vector norm)"
+    )
+    accel_limit_mps2: float = param(
+        1.0, lo=0.0, lo_open=True, hi=100.0, unit="m/s^2", doc="top change of linear velocity"
+    )
+    yaw_rate_limit_radps: float = param(
+        0.5, lo=0.0, lo_open=True, hi=10.0, unit="rad/s", doc="top yaw rate"
+    )
+    hard_stop_distance_m: float = param(
+        0.05,
+        lo=0.0,
+        lo_open=True,
+        hi=5.0,
+        unit="m",
+        doc="gap between the footprint and the nearest laser return below which no approach",
+    )
+    footprint_radius_m: float = param(
+        0.2,
+        lo=0.0,
+        lo_open=True,
+        hi=5.0,
+        unit="m",
+        doc="the robot's footprint as a circle around the base origin, for the hard stop",
+    )
 
     def __post_init__(self) -> None:
-        for name in (
-            "speed_limit_mps",
-            "accel_limit_mps2",
-            "yaw_rate_limit_radps",
-            "hard_stop_distance_m",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"SafetyParams.{name}={value!r}: must be finite and > 0")
-        bounds = (
-            ("speed_limit_mps", 2.0, "m/s"),
-            ("accel_limit_mps2", 100.0, "m/s^2"),
-            ("yaw_rate_limit_radps", 10.0, "rad/s"),
-            ("hard_stop_distance_m", 5.0, "m"),
-        )
-        for name, hi, unit in bounds:
-            value = getattr(self, name)
-            if not value <= hi:
-                raise ValueError(f"{name}: expected 0 .. {hi} {unit}, got {value}")
+        check_params(self)
+
+    @property
+    def hard_stop_range_m(self) -> float:
+        """Distance from the base origin inside which a return stops the approach."""
+        return self.footprint_radius_m + self.hard_stop_distance_m
+
+
+@dataclass(frozen=True, slots=True)
+class NearestReturn:
+    """The nearest valid return of a scan in the base frame: its distance from the base origin
+    and the direction towards it (inf and nan when the scan has none)."""
+
+    distance_m: float = math.inf
+    bearing_rad: float = math.nan
+
+
+NO_RETURN = NearestReturn()
+
+
+def nearest_return(scan: Scan) -> NearestReturn:
+    """The valid return of `scan` closest to the base origin, the mount offset applied."""
+    valid = scan.valid_mask()
+    if not valid.any():
+        return NO_RETURN
+    angles = scan.angles_rad()[valid]
+    ranges = scan.ranges_m[valid]
+    x = scan.origin_xy_m[0] + ranges * np.cos(angles)
+    y = scan.origin_xy_m[1] + ranges * np.sin(angles)
+    d2 = x * x + y * y
+    k = int(np.argmin(d2))
+    distance = math.sqrt(float(d2[k]))
+    bearing = math.atan2(float(y[k]), float(x[k])) if distance > 0.0 else math.nan
+    return NearestReturn(distance, bearing)
+
+
+def closer(a: NearestReturn, b: NearestReturn) -> NearestReturn:
+    return b if b.distance_m < a.distance_m else a
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,11 +156,14 @@ class SafetyOutput:
 
 
 class SafetyStage:
-    """Applies the rules of the module docstring; remembers only the previous output."""
+    """Applies the rules of the module docstring; remembers the previous output and the
+    nearest return of the newest scans."""
 
     def __init__(self, params: SafetyParams) -> None:
         self._params = params
         self._prev = Twist2D.zero()
+        self._full_view = NO_RETURN  # nearest return of the newest full-view scan
+        self._partial = NO_RETURN  # of a partial scan newer than it, if any
 
     @property
     def params(self) -> SafetyParams:
@@ -121,8 +174,22 @@ class SafetyStage:
         """The last output (zero after construction, a stop or `reset`)."""
         return self._prev
 
+    @property
+    def nearest(self) -> NearestReturn:
+        """The return the hard stop is judged against now."""
+        return closer(self._full_view, self._partial)
+
     def reset(self) -> None:
         self._prev = Twist2D.zero()
+
+    def observe_scan(self, scan: Scan, *, full_view: bool) -> None:
+        """Take a new scan. full_view: it covers the lidar's usual field of view and sees
+        something (it replaces the previous scans); otherwise it only adds its returns until
+        the next full-view scan."""
+        if full_view:
+            self._full_view, self._partial = nearest_return(scan), NO_RETURN
+        else:
+            self._partial = nearest_return(scan)
 
     def apply(
         self,
@@ -131,9 +198,6 @@ class SafetyStage:
         dt_s: float,
         estopped: bool,
         stale: StopReason,
-        obstacle_distance_m: float,
-        obstacle_bearing_rad: float,
-        heading_rad: float,
     ) -> SafetyOutput:
         """Filter one body-frame command. dt_s: time since the previous output (a non-finite or
         non-positive dt_s allows no change of velocity). Never raises."""
@@ -165,10 +229,9 @@ class SafetyStage:
             vx, vy = self._prev.vx_mps + dvx * scale, self._prev.vy_mps + dvy * scale
             limits |= Limit.ACCEL
 
-        if obstacle_distance_m < p.hard_stop_distance_m:
-            vx, vy, cut = _remove_approach(
-                vx, vy, toward_body_rad=obstacle_bearing_rad + math.pi - heading_rad
-            )
+        nearest = self.nearest
+        if nearest.distance_m < p.hard_stop_range_m:
+            vx, vy, cut = _remove_approach(vx, vy, toward_body_rad=nearest.bearing_rad)
             if cut:
                 reasons |= StopReason.HARD_STOP
 

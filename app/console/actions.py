@@ -28,6 +28,7 @@ from app.loop import (
 )
 from core.emg import StiffnessParams
 from core.ntbug import NTBugParams
+from core.params import ParamError, Ref, Spec, check_params, check_value, param
 from core.types import Gesture, GestureOrigin
 
 
@@ -98,18 +99,29 @@ def updated_params(current: P, **changes: Any) -> P | str:
 class DemoWorldParams:
     """Limits of the demo-world controls."""
 
-    box_size_min_m: float = 0.1
-    box_size_max_m: float = 1.5
-    box_ahead_m: float = 1.2  # "box ahead" places the box this far along the command
+    box_size_min_m: float = param(
+        0.1, lo=0.0, lo_open=True, hi=10.0, unit="m", doc="the smallest box the page places"
+    )
+    box_size_max_m: float = param(
+        1.5, lo=Ref("box_size_min_m"), hi=10.0, unit="m", doc="the largest box the page places"
+    )
+    box_ahead_m: float = param(
+        1.2,
+        lo=0.0,
+        lo_open=True,
+        hi=10.0,
+        unit="m",
+        doc='"box ahead" places the box this far along the command',
+    )
 
     def __post_init__(self) -> None:
-        if not (0.0 < self.box_size_min_m <= self.box_size_max_m <= 10.0):
-            raise ValueError(
-                "box_size_min_m / box_size_max_m: expected 0 < min <= max <= 10 m, got "
-                f"{self.box_size_min_m}, {self.box_size_max_m}"
-            )
-        if not (math.isfinite(self.box_ahead_m) and 0.0 < self.box_ahead_m <= 10.0):
-            raise ValueError(f"box_ahead_m: expected 0 .. 10 m, got {self.box_ahead_m}")
+        check_params(self)
+
+
+_BOX_SIZE = Spec(
+    doc="side of a demo box", lo=Ref("box_size_min_m"), hi=Ref("box_size_max_m"), unit="m"
+)
+_EFFORT = Spec(doc="the demo arm's effort, standing in for the stiffness arm", lo=0.0, hi=1.0)
 
 
 class ConsoleActions:
@@ -247,8 +259,10 @@ class ConsoleActions:
 
     def set_effort(self, effort: float, client_id: int | None) -> Outcome:
         """The demo effort slider (0..1), standing in for the stiffness arm."""
-        if not (math.isfinite(effort) and 0.0 <= effort <= 1.0):
-            return Outcome(False, f"effort: expected 0 .. 1, got {effort}")
+        try:
+            check_value("effort", effort, _EFFORT)
+        except ParamError as err:
+            return Outcome(False, str(err))
         return self._rig_call(
             client_id, f"effort {effort:.2f}", lambda rig, _t: rig.set_effort(effort)
         )
@@ -256,12 +270,10 @@ class ConsoleActions:
     def add_box(
         self, center_xy_m: tuple[float, float], size_m: float, client_id: int | None
     ) -> Outcome:
-        d = self.demo
-        if not (d.box_size_min_m <= size_m <= d.box_size_max_m):
-            return Outcome(
-                False,
-                f"box size_m: expected {d.box_size_min_m} .. {d.box_size_max_m} m, got {size_m}",
-            )
+        try:
+            check_value("box size_m", size_m, _BOX_SIZE, obj=self.demo)
+        except ParamError as err:
+            return Outcome(False, str(err))
         x, y = center_xy_m
         if not (math.isfinite(x) and math.isfinite(y)):
             return Outcome(False, f"box centre: expected finite metres, got {center_xy_m}")

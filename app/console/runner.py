@@ -37,6 +37,7 @@ from app.loop import Action, ControlLoop, EStopAction, TickRecord
 from core.command import CommandLine
 from core.emg import StiffnessParams
 from core.ntbug import NTBugParams, Pattern
+from core.params import Ref, check_params, param
 from core.types import Pose2D, Scan, Twist2D
 
 log = logging.getLogger(__name__)
@@ -61,35 +62,30 @@ the applied body twist, l is inf when the map holds no obstacle."""
 
 @dataclass(frozen=True, slots=True)
 class RunnerParams:
-    period_s: float = 0.05
-    history_s: float = 30.0
-    costmap_every_ticks: int = 4
-    max_consecutive_failures: int = 10
-    timing_samples: int = 12000  # about 10 min at 20 Hz
-    events_kept: int = 500
-    # The loop thread's niceness (Linux, per thread): ahead of the UI, viser and a local browser
-    # on a small machine. Lowering it needs CAP_SYS_NICE (root, or a raised RLIMIT_NICE); without
-    # it the thread keeps the process's priority and says so in the event log. None: unchanged.
-    thread_nice: int | None = -10
+    """The console's loop thread. thread_nice: ahead of the UI, viser and a local browser on a
+    small machine; lowering it needs CAP_SYS_NICE (root, or a raised RLIMIT_NICE), without it
+    the thread keeps the process's priority and says so in the event log."""
+
+    period_s: float = param(0.05, lo=0.001, hi=1.0, unit="s", doc="the loop's tick period")
+    history_s: float = param(
+        30.0, lo=Ref("period_s"), hi=3600.0, unit="s", doc="length of the plotted history"
+    )
+    costmap_every_ticks: int = param(
+        4, lo=1, hi=1000, unit="ticks", doc="the costmap image is refreshed this often"
+    )
+    max_consecutive_failures: int = param(
+        10, lo=1, hi=10000, unit="ticks", doc="failed ticks in a row that latch the e-stop"
+    )
+    timing_samples: int = param(
+        12000, lo=10, hi=10_000_000, doc="tick timings kept (about 10 min at 20 Hz)"
+    )
+    events_kept: int = param(500, lo=1, hi=100_000, doc="event-log lines kept")
+    thread_nice: int | None = param(
+        -10, lo=-20, hi=19, doc="the loop thread's niceness (Linux, per thread); None: unchanged"
+    )
 
     def __post_init__(self) -> None:
-        if self.thread_nice is not None and not (
-            isinstance(self.thread_nice, int) and -20 <= self.thread_nice <= 19
-        ):
-            raise ValueError(f"thread_nice: expected -20 .. 19 or None, got {self.thread_nice!r}")
-        if not (math.isfinite(self.period_s) and 0.001 <= self.period_s <= 1.0):
-            raise ValueError(f"period_s: expected 0.001 .. 1.0 s, got {self.period_s}")
-        if not (math.isfinite(self.history_s) and self.period_s <= self.history_s <= 3600.0):
-            raise ValueError(f"history_s: expected period_s .. 3600 s, got {self.history_s}")
-        for name, lo, hi in (
-            ("costmap_every_ticks", 1, 1000),
-            ("max_consecutive_failures", 1, 10000),
-            ("timing_samples", 10, 10_000_000),
-            ("events_kept", 1, 100_000),
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-                raise ValueError(f"{name}: expected an integer {lo} .. {hi}, got {value!r}")
+        check_params(self)
 
     @property
     def history_rows(self) -> int:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from core.params import ParamError, check_params, param
 from core.types import Pose2D, Scan
 from hardware.sim.world import World
 
@@ -27,46 +28,37 @@ _FULL_CIRCLE_DEG = 360.0
 
 @dataclass(frozen=True, slots=True)
 class LidarParams:
-    """range_m: maximum range; resolution_deg: angle between beams; fov_deg: field of view,
-    (0, 360], a whole multiple of resolution_deg; mount_xy_m / mount_yaw_rad: the sensor's pose
-    in the robot frame; noise_std_m: std of additive Gaussian range noise (0 = exact);
-    rate_hz: revolutions per second."""
+    """The simulated laser. fov_deg is a whole multiple of resolution_deg."""
 
-    range_m: float = 8.0
-    resolution_deg: float = 0.18
-    fov_deg: float = 360.0
-    mount_xy_m: tuple[float, float] = (0.0, 0.0)
-    mount_yaw_rad: float = 0.0
-    noise_std_m: float = 0.0
-    rate_hz: float = 10.0
+    range_m: float = param(8.0, lo=0.0, lo_open=True, unit="m", doc="maximum range")
+    resolution_deg: float = param(
+        0.18, lo=0.0, lo_open=True, hi=90.0, unit="deg", doc="angle between two beams"
+    )
+    fov_deg: float = param(
+        360.0, lo=0.0, lo_open=True, hi=_FULL_CIRCLE_DEG, unit="deg", doc="field of view"
+    )
+    mount_xy_m: tuple[float, float] = param(
+        (0.0, 0.0), unit="m", doc="the sensor's position in the robot frame"
+    )
+    mount_yaw_rad: float = param(
+        0.0, lo=-math.pi, hi=math.pi, unit="rad", doc="the sensor's yaw in the robot frame"
+    )
+    noise_std_m: float = param(
+        0.0, lo=0.0, hi=1.0, unit="m", doc="std of additive Gaussian range noise (0 = exact)"
+    )
+    rate_hz: float = param(
+        10.0, lo=0.0, lo_open=True, hi=100.0, unit="Hz", doc="revolutions per second"
+    )
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.range_m) and self.range_m > 0.0):
-            raise ValueError(f"LidarParams.range_m={self.range_m!r}: must be finite and > 0")
-        if not (math.isfinite(self.resolution_deg) and 0.0 < self.resolution_deg <= 90.0):
-            raise ValueError(
-                f"LidarParams.resolution_deg={self.resolution_deg!r}: must be in (0, 90]"
-            )
-        if not (math.isfinite(self.fov_deg) and 0.0 < self.fov_deg <= _FULL_CIRCLE_DEG):
-            raise ValueError(f"LidarParams.fov_deg={self.fov_deg!r}: must be in (0, 360]")
+        check_params(self)
         steps = self.fov_deg / self.resolution_deg
         if abs(steps - round(steps)) > 1e-6 * max(1.0, steps) or round(steps) < 1:
-            raise ValueError(
-                f"LidarParams.fov_deg={self.fov_deg!r}: must be a whole multiple (>= 1) of "
-                f"resolution_deg={self.resolution_deg!r}"
+            raise ParamError(
+                "fov_deg",
+                f"must be a whole multiple (>= 1) of resolution_deg={self.resolution_deg!r}, "
+                f"got {self.fov_deg!r}",
             )
-        if len(self.mount_xy_m) != 2 or not all(math.isfinite(v) for v in self.mount_xy_m):
-            raise ValueError(
-                f"LidarParams.mount_xy_m={self.mount_xy_m!r}: expected two finite numbers"
-            )
-        if not (math.isfinite(self.mount_yaw_rad) and abs(self.mount_yaw_rad) <= math.pi):
-            raise ValueError(
-                f"LidarParams.mount_yaw_rad={self.mount_yaw_rad!r}: must be in [-pi, pi]"
-            )
-        if not (math.isfinite(self.noise_std_m) and 0.0 <= self.noise_std_m <= 1.0):
-            raise ValueError(f"LidarParams.noise_std_m={self.noise_std_m!r}: must be in [0, 1]")
-        if not (math.isfinite(self.rate_hz) and 0.0 < self.rate_hz <= 100.0):
-            raise ValueError(f"LidarParams.rate_hz={self.rate_hz!r}: must be in (0, 100]")
 
     @property
     def full_circle(self) -> bool:

@@ -19,12 +19,13 @@ sigma = odom_noise_std is the 1-sigma error after one metre, as a fraction of it
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from core.kinematics import MecanumGeometry, twist_from_wheel_speeds, wheel_speeds_from_twist
+from core.params import check_params, param
 from core.types import Odometry, Pose2D, Twist2D
 
 # A yaw rate below this (rad/s) is treated as none: the heading is held exactly.
@@ -37,33 +38,22 @@ _ODOM_NOISE_LENGTH_M = 1.0
 
 @dataclass(frozen=True, slots=True)
 class RobotSimParams:
-    """geometry: wheel layout; actuator_lag_s: first-order time constant of every wheel (0 =
-    ideal); wheel_speed_max_radps: saturation (10 rad/s = 0.5 m/s at r = 0.05 m);
-    odom_noise_std: odometry error per metre travelled, as a fraction (0 = exact odometry);
-    seed: for the odometry noise."""
+    """The simulated base. wheel_speed_max_radps = 10 rad/s is 0.5 m/s at r = 0.05 m."""
 
-    geometry: MecanumGeometry = field(default_factory=MecanumGeometry)
-    actuator_lag_s: float = 0.05
-    wheel_speed_max_radps: float = 10.0
-    odom_noise_std: float = 0.0
-    seed: int = 0
+    geometry: MecanumGeometry = param(MecanumGeometry(), doc="wheel layout")
+    actuator_lag_s: float = param(
+        0.05, lo=0.0, hi=10.0, unit="s", doc="first-order time constant of every wheel (0: ideal)"
+    )
+    wheel_speed_max_radps: float = param(
+        10.0, lo=0.0, lo_open=True, unit="rad/s", doc="wheel speed saturation"
+    )
+    odom_noise_std: float = param(
+        0.0, lo=0.0, hi=1.0, doc="odometry error per metre travelled, a fraction (0: exact)"
+    )
+    seed: int = param(0, lo=0, doc="seed of the odometry noise")
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.actuator_lag_s) and 0.0 <= self.actuator_lag_s <= 10.0):
-            raise ValueError(
-                f"RobotSimParams.actuator_lag_s={self.actuator_lag_s!r}: must be in [0, 10]"
-            )
-        if not (math.isfinite(self.wheel_speed_max_radps) and self.wheel_speed_max_radps > 0.0):
-            raise ValueError(
-                f"RobotSimParams.wheel_speed_max_radps={self.wheel_speed_max_radps!r}: "
-                "must be finite and > 0"
-            )
-        if not (math.isfinite(self.odom_noise_std) and 0.0 <= self.odom_noise_std <= 1.0):
-            raise ValueError(
-                f"RobotSimParams.odom_noise_std={self.odom_noise_std!r}: must be in [0, 1]"
-            )
-        if self.seed < 0:
-            raise ValueError(f"RobotSimParams.seed={self.seed!r}: must be >= 0")
+        check_params(self)
 
     @property
     def speed_max_mps(self) -> float:

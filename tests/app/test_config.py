@@ -5,8 +5,9 @@ from pathlib import Path
 import pytest
 
 from app.cli import main
-from app.config import Config, config_to_dict, load_config
+from app.config import Config, LoopParams, config_to_dict, load_config
 from app.errors import UserError
+from core.command import GestureSourceMode
 from core.ntbug import Planner, Variant
 
 
@@ -71,3 +72,28 @@ def test_cli_reports_bad_config_in_one_line(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "mpc.q_weight" in err[0]
     assert main(["run", "open", "--config", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_the_mpc_follows_the_loop_period(tmp_path: Path) -> None:
+    c = load_config(write(tmp_path, "[loop]\nperiod_s = 0.1\n"))
+    assert (c.loop.period_s, c.mpc.period_s) == (0.1, 0.1)
+    c = load_config(write(tmp_path, "[loop]\nperiod_s = 0.1\n[mpc]\nperiod_s = 0.1\nhorizon = 4\n"))
+    assert (c.loop.period_s, c.mpc.period_s, c.mpc.horizon) == (0.1, 0.1, 4)
+    c = load_config(write(tmp_path, "[mpc]\nhorizon = 4\n"))
+    assert c.mpc.period_s == c.loop.period_s == 0.05
+    with pytest.raises(ValueError, match=r"mpc\.period_s: expected loop\.period_s \(0\.1 s\)"):
+        Config(loop=LoopParams(period_s=0.1))
+
+
+def test_gesture_source_mode_from_the_config(tmp_path: Path) -> None:
+    assert Config().loop.gesture_source is GestureSourceMode.ARMBAND
+    c = load_config(write(tmp_path, '[loop]\ngesture_source = "classifier"\n'))
+    assert c.loop.gesture_source is GestureSourceMode.CLASSIFIER
+    assert config_to_dict(c)["loop"]["gesture_source"] == "classifier"
+    path = write(tmp_path, '[loop]\ngesture_source = "myo"\n')
+    with pytest.raises(UserError) as info:
+        load_config(path)
+    assert str(info.value) == (
+        f"{path}: loop.gesture_source: expected one of 'armband poses', 'classifier', "
+        "'buttons only', got 'myo'"
+    )

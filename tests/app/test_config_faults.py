@@ -94,23 +94,23 @@ EDGES = [
     ("stiffness", "zeta_max", "10000.0", "10000.5", "expected 0.0 .. 10000.0"),
     ("stiffness", "v_max_mps", "1.0", "1.01", "expected 0.0 .. 1.0"),
     ("stiffness", "sample_rate_hz", "10000.0", "20000.0", "expected 1.0 .. 10000.0"),
-    ("costmap", "inflation_radius_m", "10.0", "10.5", "expected 0 .. 10 m"),
+    ("costmap", "inflation_radius_m", "10.0", "10.5", "expected inscribed_radius_m (0.2) .. 10 m"),
     ("costmap", "cost_scaling_factor", "1000.0", "1001.0", "expected 0 .. 1000 1/m"),
-    ("mpc", "horizon", "100", "101", "expected 1 .. 100"),
-    ("mpc", "period_s", "1.0", "1.5", "expected 0.001 .. 1.0"),
-    ("mpc", "q_weight", "1e6", "2e6", "expected 1e-06 .. 1000000.0"),
-    ("mpc", "u_max", "10.0", "11.0", "expected 0.0 .. 10.0"),
+    ("mpc", "horizon", "100", "101", "expected 1 .. 100 steps"),
+    ("mpc", "q_weight", "1e6", "2e6", "expected 1e-6 .. 1e6"),
+    ("mpc", "u_max", "10.0", "11.0", "expected 0 .. 10 (0 excluded)"),
     ("mpc", "max_iter", "100000", "100001", "expected 1 .. 100000"),
-    ("mpc", "eps_abs", "1.0", "2.0", "expected 1e-12 .. 1.0"),
-    ("safety", "speed_limit_mps", "2.0", "2.5", "expected 0 .. 2.0 m/s"),
-    ("safety", "accel_limit_mps2", "100.0", "101.0", "expected 0 .. 100.0 m/s^2"),
-    ("safety", "hard_stop_distance_m", "5.0", "5.5", "expected 0 .. 5.0 m"),
-    ("robot", "wheel_radius_m", "1.0", "1.5", "expected 0 .. 1.0 m"),
-    ("robot", "half_width_m", "5.0", "5.5", "expected 0 .. 5.0 m"),
-    ("hardware", "rplidar_mount_yaw_rad", "6.28", "6.3", "expected -6.283 .. 6.283 rad"),
+    ("mpc", "eps_abs", "1.0", "2.0", "expected 1e-12 .. 1"),
+    ("safety", "speed_limit_mps", "2.0", "2.5", "expected 0 .. 2 m/s (0 excluded)"),
+    ("safety", "accel_limit_mps2", "100.0", "101.0", "expected 0 .. 100 m/s^2 (0 excluded)"),
+    ("safety", "hard_stop_distance_m", "5.0", "5.5", "expected 0 .. 5 m (0 excluded)"),
+    ("safety", "footprint_radius_m", "5.0", "5.5", "expected 0 .. 5 m (0 excluded)"),
+    ("robot", "wheel_radius_m", "1.0", "1.5", "expected 0 .. 1 m (0 excluded)"),
+    ("robot", "half_width_m", "5.0", "5.5", "expected 0 .. 5 m (0 excluded)"),
+    ("hardware", "rplidar_mount_yaw_rad", "6.28", "6.3", "expected -6.28319 .. 6.28319 rad"),
     ("hardware", "roboclaw_baudrate", "115200", "115201", "expected one of 2400, 9600"),
     ("hardware", "roboclaw_counts_per_rev", "1e6", "1.1e6", "expected 1 .. 1e6"),
-    ("loop", "reference_accel_mps2", "100.0", "101.0", "expected 0 .. 100 m/s^2"),
+    ("loop", "reference_accel_mps2", "100.0", "101.0", "expected 0 .. 100 m/s^2 (0 excluded)"),
 ]
 
 
@@ -128,7 +128,7 @@ def test_bound_edges(
     with pytest.raises(UserError) as err:
         load_config(path)
     msg = str(err.value)
-    assert msg.startswith(f"{path}: {section}: {key}: {expected}"), msg
+    assert msg.startswith(f"{path}: {section}.{key}: {expected}"), msg
     assert msg.endswith((f"got {float(outside)}", f"got {outside}")), msg
 
 
@@ -144,3 +144,52 @@ def test_truncated_and_wrong_format_scenarios_are_one_line_errors(tmp_path: Path
         with pytest.raises(UserError) as err:
             load_scenario(str(p))
         assert "\n" not in str(err.value) and str(p) in str(err.value)
+
+
+def test_mpc_period_edges(tmp_path: Path) -> None:
+    """[mpc] period_s has the loop's period's range; a second at the edge loads with a loop of
+    one second (its timeouts and the RoboClaw's at least that)."""
+    loop = (
+        "[loop]\nperiod_s = 1.0\nemg_timeout_s = 1.0\nlidar_timeout_s = 1.0\nbase_timeout_s = 1.0\n"
+        "[hardware]\nroboclaw_serial_timeout_s = 1.0\n"
+    )
+    path = tmp_path / "edge.toml"
+    path.write_text(loop + "[mpc]\nperiod_s = 1.0\n")
+    assert load_config(path).mpc.period_s == 1.0
+    path.write_text(loop + "[mpc]\nperiod_s = 1.5\n")
+    with pytest.raises(UserError) as err:
+        load_config(path)
+    assert str(err.value) == f"{path}: mpc.period_s: expected 0.001 .. 1 s, got 1.5"
+
+
+# Rules across sections: one line naming the file and both keys.
+CROSS = [
+    (
+        "[mpc]\nperiod_s = 0.1\n",
+        "mpc.period_s: expected loop.period_s (0.05 s), the period its model is built for, "
+        "got 0.1 (leave it out to follow the loop)",
+    ),
+    (
+        "[loop]\nperiod_s = 0.05\n[mpc]\nperiod_s = 0.04\n",
+        "mpc.period_s: expected loop.period_s (0.05 s)",
+    ),
+    (
+        "[loop]\nperiod_s = 0.1\nemg_timeout_s = 0.05\n",
+        "loop.emg_timeout_s: expected period_s (0.1) .. 10 s, got 0.05",
+    ),
+    (
+        "[loop]\nperiod_s = 0.5\nemg_timeout_s = 1\nbase_timeout_s = 1\n"
+        "[hardware]\nroboclaw_serial_timeout_s = 0.2\n",
+        "hardware.roboclaw_serial_timeout_s: expected at least loop.period_s (0.5 s), got 0.2",
+    ),
+]
+
+
+@pytest.mark.parametrize(("text", "expected"), CROSS, ids=[e.split(":")[0] for _, e in CROSS])
+def test_cross_section_rules(tmp_path: Path, text: str, expected: str) -> None:
+    path = tmp_path / "cross.toml"
+    path.write_text(text)
+    with pytest.raises(UserError) as err:
+        load_config(path)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"{path}: {expected}"), msg

@@ -29,6 +29,7 @@ from app.recording.writer import McapRecorder
 from app.scenario import load_scenario
 from app.simrig import SimRig, build_sim_rig
 from core.command import Command
+from core.costmap import RollingCostmap
 from core.safety import StopReason
 from core.types import (
     EmgChunk,
@@ -503,6 +504,49 @@ def test_lidar_half_revolution_is_a_blind_sector_and_stops() -> None:
     rec = h.tick(int(30.0 / PERIOD_S))
     assert h.rig.sim.min_clearance_m > 0.0 and speed(rec) > 0.05
     report("lidar revolutions with half the beams", "STALE_LIDAR (blind sector), zero", delay)
+
+
+# ---- costmap -----------------------------------------------------------------------------
+
+
+class ClearedCostmap(RollingCostmap):
+    """A costmap with a clearing fault: every update forgets what the scan marked, so the
+    planner and the costmap's closest obstacle never see anything."""
+
+    def update(self, scan: Scan, pose: Pose2D) -> None:
+        super().update(scan, pose)
+        self.clear()
+
+
+def drive_at_box_with_a_blind_costmap(*, safety_blind: bool) -> tuple[Harness, list[TickRecord]]:
+    """A 0.4 m box whose near face is 1.3 m ahead, the command straight at it, 20 s."""
+    h = Harness(box_ahead_m=1.5)
+    h.loop.costmap = ClearedCostmap(CONFIG.costmap)
+    if safety_blind:  # the control experiment: the hard stop loses its scans too
+        h.loop.safety.observe_scan = lambda scan, *, full_view: None  # type: ignore[method-assign]
+    h.drive_forward()
+    return h, [h.tick() for _ in range(int(20.0 / PERIOD_S))]
+
+
+def test_a_costmap_that_misses_an_obstacle_cannot_drive_the_robot_into_it() -> None:
+    """The hard stop reads the raw scan: with the costmap cleared by a fault, the planner drives
+    straight at the box, and the safety stage still stops the approach."""
+    h, recs = drive_at_box_with_a_blind_costmap(safety_blind=False)
+    assert all(r.closest_obstacle_m == math.inf and r.pattern == 0 for r in recs)  # map blind
+    assert h.rig.sim.min_clearance_m > 0.0
+    assert any(StopReason.HARD_STOP in r.stop_reasons for r in recs)
+    # held near the hard-stop range from the near face at x = 1.3 m: the footprint (0.2 m)
+    # plus the 0.05 m hard-stop distance, and what a scan's age (up to 0.1 s) and the wheels'
+    # lag let through at about 0.1 m/s
+    x_m = recs[-1].pose.x_m
+    assert 1.3 - 0.25 - 0.01 < x_m < 1.3 - 0.25 + 0.03, x_m
+    report("costmap cleared every update (planner blind)", "HARD_STOP from the raw scan", None)
+
+
+def test_the_same_fault_with_the_hard_stop_blinded_too_collides() -> None:
+    """The control experiment of the test above: the fault is real, only the raw scan helps."""
+    h, _recs = drive_at_box_with_a_blind_costmap(safety_blind=True)
+    assert h.rig.sim.min_clearance_m < -0.1
 
 
 # ---- base -------------------------------------------------------------------------------

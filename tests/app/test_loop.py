@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
-from app.config import Config
+from app.config import Config, load_config
 from app.loop import (
     CalibrateStiffness,
     ControlLoop,
@@ -17,9 +18,9 @@ from app.loop import (
 )
 from app.scenario import load_scenario
 from app.simrig import SimRig, build_sim_rig
-from core.command import Command
+from core.command import Command, GestureSourceMode
 from core.safety import StopReason
-from core.types import Gesture
+from core.types import Gesture, GestureEvent, GestureOrigin
 
 PERIOD_S = 0.05
 
@@ -124,3 +125,58 @@ def test_calibration_sets_zeta_min_from_recent_rest() -> None:
     # The generator's rest level is zeta ~18 (tests/hardware/test_sim_emg.py).
     assert 12.0 < zmin < 25.0
     assert any("calibrate rest" in e for e in rec.events)
+
+
+class OneGesture:
+    """A polled gesture source that reports one gesture from `origin` at at_s."""
+
+    def __init__(self, gesture: Gesture, origin: GestureOrigin, at_s: float) -> None:
+        self.name = "one-gesture"
+        self.pending = [GestureEvent(at_s, gesture, origin)]
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def last_sample_s(self) -> float | None:
+        return None
+
+    def read_gestures(self, now_s: float) -> list[GestureEvent]:
+        due = [e for e in self.pending if e.stamp_s <= now_s]
+        self.pending = [e for e in self.pending if e.stamp_s > now_s]
+        return due
+
+
+@pytest.mark.parametrize(
+    ("mode", "origin", "obeyed"),
+    [
+        ("armband poses", GestureOrigin.ARMBAND, True),
+        ("armband poses", GestureOrigin.CLASSIFIER, False),
+        ("classifier", GestureOrigin.CLASSIFIER, True),
+        ("classifier", GestureOrigin.ARMBAND, False),
+        ("buttons only", GestureOrigin.ARMBAND, False),
+        ("buttons only", GestureOrigin.CLASSIFIER, False),
+    ],
+)
+def test_the_loop_starts_in_the_configured_gesture_source_mode(
+    tmp_path: Path, mode: str, origin: GestureOrigin, obeyed: bool
+) -> None:
+    path = tmp_path / "mode.toml"
+    path.write_text(f'[loop]\ngesture_source = "{mode}"\n')
+    config = load_config(path)
+    rig = build_sim_rig(load_scenario("open"), seed=0, config=config, autoplay=False)
+    rig.set_effort(0.5)
+    source = OneGesture(Gesture.FIST, origin, at_s=0.5)
+    loop = ControlLoop(config, emg=rig.emg, gestures=[source], scans=rig.scans, base=rig.base)
+    assert loop.gesture_mode is GestureSourceMode(mode)
+    rec = None
+    for k in range(60):  # 3 s
+        rig.advance_to(k * PERIOD_S)
+        rec = loop.tick(k * PERIOD_S)
+    assert rec is not None
+    assert (rec.command is Command.FORWARD) is obeyed
+    assert (rec.pose.x_m > 0.1) is obeyed
+    # the on-screen buttons pass in every mode
+    loop.post(GestureAction(Gesture.WAVE_IN, client="button"))
+    rig.advance_to(3.0)
+    assert loop.tick(3.0).command is Command.LEFT

@@ -252,12 +252,15 @@ def test_wrong_types_name_the_expected_type(tmp_path: Path, text: str, expected:
             "planner.escape_side: expected one of 'left', 'right', 'auto', got a number 1.0",
         ),
         (GOOD + "[planner]\nsafe_distance_m = 0.0\n", "planner.safe_distance_m: expected"),
-        (GOOD + "[laser]\nrange_m = -1.0\n", "laser.range_m: must be finite and > 0, got -1.0"),
+        (GOOD + "[laser]\nrange_m = -1.0\n", "laser.range_m: expected more than 0 m, got -1.0"),
         (
             GOOD + "[laser]\nfov_deg = 100.0\nresolution_deg = 0.3\n",
             "laser.fov_deg: must be a whole multiple (>= 1) of resolution_deg=0.3, got 100.0",
         ),
-        (GOOD.replace("10.0", "-1.0"), "duration_s: expected 0 < duration_s"),
+        (
+            GOOD.replace("10.0", "-1.0"),
+            "duration_s: expected 0 .. 86400 s (0 excluded), got -1.0",
+        ),
         (GOOD + "[robot.extra]\n", "robot.extra: unknown key"),
         # Only resolution given: the default 360 deg field of view is not a multiple of it.
         (GOOD + "[laser]\nresolution_deg = 0.7\n", "laser.fov_deg: must be a whole multiple"),

@@ -1,12 +1,14 @@
 """Safety invariants under arbitrary inputs (hypothesis), on the real core objects and loop.
 
-- The safety stage alone: whatever the command (huge, NaN, inf), dt, flags and obstacle, the
-  output is finite, |v| <= speed_limit_mps (v_max plus the MPC's correction headroom),
-  |wz| <= yaw_rate_limit_radps, exactly zero while e-stopped or stale, and has no component
-  towards an obstacle closer than hard_stop_distance_m.
+- The safety stage alone: whatever the command (huge, NaN, inf), dt, flags and scans (any
+  ranges, mount offsets, full or partial), the output is finite, |v| <= speed_limit_mps (v_max
+  plus the MPC's correction headroom), |wz| <= yaw_rate_limit_radps, exactly zero while
+  e-stopped or stale, and has no component towards the nearest laser return when that return
+  is inside footprint_radius_m + hard_stop_distance_m. The nearest return the stage judges by is
+  checked against one computed here beam by beam from the scans it was given.
 - The whole loop (stiffness, command, costmap, NT-Bug, reference, MPC, safety) over random scans,
-  EMG amplitudes, gestures and e-stops: the same bounds on every tick's applied twist, measured
-  against the closest obstacle the loop itself saw.
+  EMG amplitudes, gestures and e-stops: the same bounds on every tick's applied twist, the hard
+  stop measured against the scans the loop was fed (not against its costmap).
 - NT-Bug over random observation sequences: the pattern stays in the Pattern enum, the state stays
   finite and the planned direction is a finite angle in [-pi, pi].
 """
@@ -17,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -24,7 +27,7 @@ from app.config import Config
 from app.loop import ControlLoop, EStopAction, ResetEStopAction
 from core.escape import EscapeSide
 from core.ntbug import NTBug, NTBugParams, Observation, Pattern, Planner, Variant
-from core.safety import SafetyParams, SafetyStage, StopReason
+from core.safety import NearestReturn, SafetyParams, SafetyStage, StopReason
 from core.types import (
     EmgChunk,
     Gesture,
@@ -44,10 +47,68 @@ finite = st.floats(-1e6, 1e6, allow_nan=False)
 angle = st.floats(-10.0, 10.0, allow_nan=False)
 
 
-def toward_component(twist: Twist2D, *, bearing_rad: float, heading_rad: float) -> float:
-    """Body-frame velocity component pointing at the obstacle (theta_obs + pi, notes' frame)."""
-    a = bearing_rad + math.pi - heading_rad
+def toward_component(twist: Twist2D, nearest: NearestReturn) -> float:
+    """Body-frame velocity component pointing at the return."""
+    a = nearest.bearing_rad
     return twist.vx_mps * math.cos(a) + twist.vy_mps * math.sin(a)
+
+
+def returns_xy_m(scan: Scan) -> list[tuple[float, float]]:
+    """Every valid echo of the scan in the base frame, beam by beam."""
+    out = []
+    for i, r in enumerate(scan.ranges_m.tolist()):
+        if math.isfinite(r) and max(scan.range_min_m, 0.0) < r < scan.range_max_m:
+            a = scan.angle_min_rad + i * scan.angle_increment_rad
+            out.append(
+                (scan.origin_xy_m[0] + r * math.cos(a), scan.origin_xy_m[1] + r * math.sin(a))
+            )
+    return out
+
+
+class NearestOracle:
+    """The nearest return of the newest full-view scan and of a newer partial one."""
+
+    def __init__(self) -> None:
+        self.full: list[tuple[float, float]] = []
+        self.partial: list[tuple[float, float]] = []
+
+    def observe(self, scan: Scan, *, full_view: bool) -> None:
+        if full_view:
+            self.full, self.partial = returns_xy_m(scan), []
+        else:
+            self.partial = returns_xy_m(scan)
+
+    def check(self, nearest: NearestReturn) -> None:
+        """`nearest` is at the smallest distance of the returns, in the direction of one."""
+        points = self.full + self.partial
+        if not points:
+            assert nearest.distance_m == math.inf
+            return
+        d = min(math.hypot(x, y) for x, y in points)
+        assert nearest.distance_m == pytest.approx(d, abs=1e-9)
+        if d > 1e-9:
+            bx, by = d * math.cos(nearest.bearing_rad), d * math.sin(nearest.bearing_rad)
+            assert min(math.hypot(x - bx, y - by) for x, y in points) <= 1e-9
+
+
+range_value = st.one_of(
+    st.floats(0.05, 6.0),
+    st.sampled_from([math.nan, math.inf, -1.0, 0.0]),
+)
+
+
+@st.composite
+def scans(draw: st.DrawFn) -> Scan:
+    n = draw(st.integers(1, 12))
+    return Scan(
+        0.0,
+        draw(angle),
+        draw(st.floats(0.01, 1.0)),
+        np.array(draw(st.lists(range_value, min_size=n, max_size=n)), dtype=np.float64),
+        range_max_m=draw(st.sampled_from([4.0, 8.0])),
+        range_min_m=draw(st.sampled_from([0.0, 0.1])),
+        origin_xy_m=(draw(st.floats(-0.3, 0.3)), draw(st.floats(-0.3, 0.3))),
+    )
 
 
 @st.composite
@@ -61,9 +122,8 @@ def safety_inputs(draw: st.DrawFn) -> dict[str, object]:
                 [StopReason.NONE, StopReason.NONE, StopReason.STALE_LIDAR, StopReason.MPC_FAILURE]
             )
         ),
-        "obstacle_distance_m": draw(st.one_of(st.floats(0.0, 2.0), st.just(math.inf))),
-        "obstacle_bearing_rad": draw(st.one_of(angle, st.just(math.nan))),
-        "heading_rad": draw(angle),
+        "scan": draw(st.one_of(st.none(), scans())),
+        "full_view": draw(st.booleans()),
     }
 
 
@@ -73,7 +133,14 @@ def test_safety_stage_output_is_bounded_zero_when_stopped_and_never_approaches(
     steps: list[dict[str, object]],
 ) -> None:
     stage = SafetyStage(PARAMS)
+    oracle = NearestOracle()
     for kw in steps:
+        scan, full_view = kw.pop("scan"), kw.pop("full_view")
+        if scan is not None:
+            assert isinstance(scan, Scan) and isinstance(full_view, bool)
+            stage.observe_scan(scan, full_view=full_view)
+            oracle.observe(scan, full_view=full_view)
+        oracle.check(stage.nearest)
         out = stage.apply(**kw)  # type: ignore[arg-type]
         t = out.twist
         assert all(math.isfinite(v) for v in (t.vx_mps, t.vy_mps, t.wz_radps))
@@ -81,13 +148,9 @@ def test_safety_stage_output_is_bounded_zero_when_stopped_and_never_approaches(
         assert abs(t.wz_radps) <= PARAMS.yaw_rate_limit_radps + EPS
         if kw["estopped"] or kw["stale"] is not StopReason.NONE:
             assert t == Twist2D.zero()
-        d = kw["obstacle_distance_m"]
-        assert isinstance(d, float)
-        if d < PARAMS.hard_stop_distance_m:
-            bearing, heading = kw["obstacle_bearing_rad"], kw["heading_rad"]
-            assert isinstance(bearing, float) and isinstance(heading, float)
-            if math.isfinite(bearing):
-                assert toward_component(t, bearing_rad=bearing, heading_rad=heading) <= EPS
+        if stage.nearest.distance_m < PARAMS.footprint_radius_m + PARAMS.hard_stop_distance_m:
+            if math.isfinite(stage.nearest.bearing_rad):
+                assert toward_component(t, stage.nearest) <= EPS
             else:
                 assert (t.vx_mps, t.vy_mps) == (0.0, 0.0)
 
@@ -105,10 +168,6 @@ class Step:
 
 
 N_BEAMS = 72
-range_value = st.one_of(
-    st.floats(0.05, 6.0),
-    st.sampled_from([math.nan, math.inf, -1.0, 0.0]),
-)
 
 
 @st.composite
@@ -193,6 +252,7 @@ def test_loop_applied_twist_obeys_the_limits_whatever_the_inputs(
     loop = ControlLoop(config, emg=stubs, gestures=[stubs], scans=stubs, base=stubs)
     p = config.safety
     prev = Twist2D.zero()
+    oracle = NearestOracle()
     for k, step in enumerate(steps):
         stubs.step, stubs.now_s = step, k * 0.05
         if step.estop:
@@ -210,13 +270,15 @@ def test_loop_applied_twist_obeys_the_limits_whatever_the_inputs(
         assert dv <= p.accel_limit_mps2 * 0.05 + EPS or v == 0.0 or hard
         if rec.estopped:
             assert t == Twist2D.zero() and StopReason.ESTOP in rec.stop_reasons
-        if rec.closest_obstacle_m < p.hard_stop_distance_m:
-            assert (
-                toward_component(
-                    t, bearing_rad=rec.obstacle_bearing_rad, heading_rad=rec.pose.heading_rad
-                )
-                <= EPS
-            )
+        # every stub scan spans the full circle: it is a full view when any beam is an echo or
+        # a no-return (the loop's lidar-freshness rule), else a blind partial one
+        assert rec.scan is not None
+        with np.errstate(invalid="ignore"):
+            oracle.observe(rec.scan, full_view=bool(np.any(rec.scan.ranges_m > 0.0)))
+        nearest = loop.safety.nearest
+        oracle.check(nearest)
+        if nearest.distance_m < p.footprint_radius_m + p.hard_stop_distance_m:
+            assert toward_component(t, nearest) <= EPS
         assert isinstance(rec.pattern, Pattern)
         prev = t
 
