@@ -53,41 +53,27 @@ from core.ntbug import NTBugParams
 from core.params import ParamError, Ref, check_params, param, show_number
 from core.safety import SafetyParams
 
+_ONE_PERIOD = Ref("period_s")
+ARMBAND = GestureSourceMode.ARMBAND
+
 
 @dataclass(frozen=True, slots=True)
 class LoopParams:
     """Control period, the source timeouts after which the safety stage stops the robot, and
     the loop's other settings."""
 
-    period_s: float = param(0.05, lo=0.001, hi=1.0, unit="s", doc="control period (one tick)")
-    emg_timeout_s: float = param(
-        0.25, lo=Ref("period_s"), hi=10.0, unit="s", doc="EMG older than this stops the robot"
-    )
-    lidar_timeout_s: float = param(
-        0.5, lo=Ref("period_s"), hi=10.0, unit="s", doc="a scan older than this stops the robot"
-    )
-    base_timeout_s: float = param(
-        0.25, lo=Ref("period_s"), hi=10.0, unit="s", doc="odometry older than this stops it"
-    )
-    # Kept below SafetyParams.accel_limit_mps2 so that the MPC has room to correct.
-    reference_accel_mps2: float = param(
-        0.8,
-        lo=0.0,
-        lo_open=True,
-        hi=100.0,
-        unit="m/s^2",
-        doc="the reference's velocity changes by at most this per second (see ControlLoop)",
-    )
-    mpc_failures_to_stop: int = param(
-        3,
-        lo=1,
-        hi=100,
-        unit="ticks",
-        doc="MPC failures in a row that stop the robot; fewer ride on the decaying command",
-    )
-    gesture_source: GestureSourceMode = param(
-        GestureSourceMode.ARMBAND, doc="which polled gesture sources set the command at start"
-    )
+    period_s: float = param(0.05, ge=0.001, le=1.0, unit="s", doc="control period (one tick)")
+    # A source whose newest sample is older than its timeout stops the robot.
+    emg_timeout_s: float = param(0.25, ge=_ONE_PERIOD, le=10.0, unit="s", doc="EMG timeout")
+    lidar_timeout_s: float = param(0.5, ge=_ONE_PERIOD, le=10.0, unit="s", doc="lidar timeout")
+    base_timeout_s: float = param(0.25, ge=_ONE_PERIOD, le=10.0, unit="s", doc="base timeout")
+    # The reference's velocity changes by at most this per second (see ControlLoop); kept
+    # below SafetyParams.accel_limit_mps2 so that the MPC has room to correct.
+    reference_accel_mps2: float = param(0.8, gt=0.0, le=100.0, unit="m/s^2", doc="ref. accel.")
+    # The safety stage stops the robot (MPC_FAILURE) once the MPC has failed this many ticks in
+    # a row; fewer are ridden out on the decaying previous command.
+    mpc_failures_to_stop: int = param(3, ge=1, le=100, unit="ticks", doc="MPC failures to stop")
+    gesture_source: GestureSourceMode = param(ARMBAND, doc="the gesture sources obeyed at start")
 
     def __post_init__(self) -> None:
         check_params(self)

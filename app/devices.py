@@ -51,50 +51,37 @@ RPLIDAR_BAUDRATES = (115200, 256000, 460800, 1000000)
 """The baud rates of the RPLIDAR models (115200: A1 / A2, 256000: A3 / S1, ...)."""
 
 
+_ORIGIN = (0.0, 0.0)
+_TAU = math.tau
+
+
 @dataclass(frozen=True, slots=True)
 class HardwareParams:
     """Settings of the real drivers (config section `[hardware]`)."""
 
-    myo_emg_mac: str = param("", doc='the EMG armband\'s address; "" = the first Myo found')
-    myo_gestures_mac: str = param("", doc='the gesture armband\'s address; "" = the first found')
-    myo_connect_timeout_s: float = param(
-        5.0, lo=0.5, hi=60.0, unit="s", doc="how long to look for the Myo"
-    )
+    myo_emg_mac: str = param("", doc='the EMG armband\'s address, "" = the first Myo found')
+    myo_gestures_mac: str = param("", doc='the gesture armband\'s address, "" = the first found')
+    myo_connect_timeout_s: float = param(5.0, ge=0.5, le=60.0, unit="s", doc="Myo search time")
     rplidar_baudrate: int = param(
-        115200, choices=RPLIDAR_BAUDRATES, unit="baud", doc="256000 for A3 / S1"
+        115200, choices=RPLIDAR_BAUDRATES, unit="baud", doc="the laser's rate (A3, S1: 256000)"
     )
-    rplidar_motor: str = param(
-        "dtr", choices=("dtr", "pwm"), doc="motor control: dtr (A1) or pwm (A2-type board)"
-    )
+    rplidar_motor: str = param("dtr", choices=("dtr", "pwm"), doc="dtr (A1) or pwm (A2 board)")
     rplidar_mount_xy_m: tuple[float, float] = param(
-        (0.0, 0.0), lo=-5.0, hi=5.0, unit="m", doc="the laser's position in the robot frame"
+        _ORIGIN, ge=-5.0, le=5.0, unit="m", doc="on the robot"
     )
-    rplidar_mount_yaw_rad: float = param(
-        0.0, lo=-math.tau, hi=math.tau, unit="rad", doc="the laser's yaw in the robot frame"
-    )
-    rplidar_beams: int = param(720, lo=90, hi=8000, doc="beams per revolution (resampled)")
-    roboclaw_front_address: int = param(
-        0x80, lo=0x80, hi=0x87, doc="packet-serial address of the front controller, 0x80 .. 0x87"
-    )
-    roboclaw_rear_address: int = param(
-        0x81, lo=0x80, hi=0x87, doc="packet-serial address of the rear controller, 0x80 .. 0x87"
-    )
+    rplidar_mount_yaw_rad: float = param(0.0, ge=-_TAU, le=_TAU, unit="rad", doc="mount yaw")
+    rplidar_beams: int = param(720, ge=90, le=8000, doc="beams per revolution (resampled)")
+    # packet-serial addresses, 0x80 .. 0x87
+    roboclaw_front_address: int = param(0x80, ge=0x80, le=0x87, doc="front controller")
+    roboclaw_rear_address: int = param(0x81, ge=0x80, le=0x87, doc="rear controller")
     roboclaw_counts_per_rev: float = param(
-        1440.0, lo=1.0, hi=1e6, unit="counts", doc="encoder counts per wheel turn"
+        1440.0, ge=1.0, le=1e6, unit="counts", doc="per wheel turn"
     )
     roboclaw_baudrate: int = param(
-        38400,
-        choices=ROBOCLAW_BAUDRATES,
-        unit="baud",
-        doc="one of the controller's packet-serial rates",
+        38400, choices=ROBOCLAW_BAUDRATES, unit="baud", doc="packet serial"
     )
-    roboclaw_serial_timeout_s: float = param(
-        0.5,
-        lo=0.1,
-        hi=25.0,
-        unit="s",
-        doc="the controllers stop the wheels after this much silence (their range)",
-    )
+    # the controllers stop the wheels after this much silence (the controller's range)
+    roboclaw_serial_timeout_s: float = param(0.5, ge=0.1, le=25.0, unit="s", doc="serial timeout")
 
     def __post_init__(self) -> None:
         check_params(self)

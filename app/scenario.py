@@ -46,7 +46,7 @@ import numpy as np
 from app.errors import UserError
 from core.escape import EscapeSide
 from core.ntbug import NTBugParams
-from core.params import ParamError, Spec, check_params, check_value, param
+from core.params import ParamError, check_params, check_value, declare, param
 from core.types import Gesture, Pose2D
 from hardware.sim.lidar import LidarParams
 from hardware.sim.sources import ScriptedEvent
@@ -61,15 +61,9 @@ SCENARIO_DIR = Path(__file__).resolve().parent.parent / "static" / "scenarios"
 class RobotSpec:
     """Start position (heading 0), footprint radius for collisions, odometry noise (0 = off)."""
 
-    start_xy_m: tuple[float, float] = param(
-        (0.0, 0.0), unit="m", doc="start position in the world (heading 0)"
-    )
-    radius_m: float = param(
-        0.2, lo=0.0, lo_open=True, hi=5.0, unit="m", doc="footprint circle for collision checks"
-    )
-    odom_noise_std: float = param(
-        0.0, lo=0.0, hi=1.0, doc="odometry error per metre travelled, a fraction (0: exact)"
-    )
+    start_xy_m: tuple[float, float] = param((0.0, 0.0), unit="m", doc="start (heading 0)")
+    radius_m: float = param(0.2, gt=0.0, le=5.0, unit="m", doc="footprint circle radius")
+    odom_noise_std: float = param(0.0, ge=0.0, le=1.0, doc="odometry error per metre (0: none)")
 
     def __post_init__(self) -> None:
         check_params(self)
@@ -97,7 +91,7 @@ class PlannerOverrides:
         NTBugParams(**given)  # raises ValueError naming the field
 
 
-DURATION_S = Spec(doc="simulated length of the run", lo=0.0, lo_open=True, hi=24 * 3600.0, unit="s")
+DURATION_S = declare(doc="simulated length of the run", gt=0.0, le=24 * 3600.0, unit="s")
 
 
 @dataclass(frozen=True, slots=True)

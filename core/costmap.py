@@ -74,49 +74,29 @@ class Cost(enum.IntEnum):
     NO_INFORMATION = 255
 
 
+_TWO_CELLS = Ref("resolution_m", 2.0)
+
+
 @dataclass(frozen=True, slots=True)
 class CostmapParams:
     """Rolling-window size and costmap_2d inflation parameters.
 
-    Cells at distance r from a lethal cell with inscribed_radius_m < r <= inflation_radius_m
-    cost int(252 * exp(-cost_scaling_factor * (r - inscribed_radius_m))); farther cells are free.
+    The window's width and height are rounded to whole cells. Cells within inscribed_radius_m
+    of a lethal cell cost INSCRIBED_INFLATED_OBSTACLE; at distance r with inscribed_radius_m <
+    r <= inflation_radius_m they cost int(252 * exp(-cost_scaling_factor * (r -
+    inscribed_radius_m))); farther cells are free. clear_no_return is costmap_2d's
+    inf_is_valid: a no-return beam (inf or >= range_max_m) clears up to range_max_m.
     """
 
-    width_m: float = param(
-        6.0,
-        lo=Ref("resolution_m", 2.0),
-        hi=100.0,
-        unit="m",
-        doc="window width, rounded to whole cells",
-    )
-    height_m: float = param(
-        6.0,
-        lo=Ref("resolution_m", 2.0),
-        hi=100.0,
-        unit="m",
-        doc="window height, rounded to whole cells",
-    )
-    resolution_m: float = param(0.025, lo=0.0, lo_open=True, hi=1.0, unit="m", doc="side of a cell")
-    inscribed_radius_m: float = param(
-        0.2,
-        lo=0.0,
-        hi=10.0,
-        unit="m",
-        doc="cells within it of a lethal cell cost INSCRIBED_INFLATED_OBSTACLE",
-    )
+    width_m: float = param(6.0, ge=_TWO_CELLS, le=100.0, unit="m", doc="window width")
+    height_m: float = param(6.0, ge=_TWO_CELLS, le=100.0, unit="m", doc="window height")
+    resolution_m: float = param(0.025, gt=0.0, le=1.0, unit="m", doc="side of a cell")
+    inscribed_radius_m: float = param(0.2, ge=0.0, le=10.0, unit="m", doc="inscribed radius")
     inflation_radius_m: float = param(
-        0.55,
-        lo=Ref("inscribed_radius_m"),
-        hi=10.0,
-        unit="m",
-        doc="cells farther than this from every lethal cell are free",
+        0.55, ge=Ref("inscribed_radius_m"), le=10.0, unit="m", doc="inflation radius"
     )
-    cost_scaling_factor: float = param(
-        10.0, lo=0.0, hi=1000.0, unit="1/m", doc="costmap_2d's k, the decay of the inflation"
-    )
-    clear_no_return: bool = param(
-        True, doc="a no-return beam (inf or >= range_max_m) clears up to range_max_m"
-    )
+    cost_scaling_factor: float = param(10.0, ge=0.0, le=1000.0, unit="1/m", doc="costmap_2d's k")
+    clear_no_return: bool = param(True, doc="a no-return beam clears up to range_max_m")
 
     def __post_init__(self) -> None:
         check_params(self)

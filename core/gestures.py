@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
-from core.params import Spec, check_params, check_value, param
+from core.params import check_params, check_value, declare, param
 
 FORMAT_VERSION = 1
 MODEL_KIND = "lda"
@@ -50,7 +50,7 @@ DEFAULT_COMMAND_MAP: Mapping[str, str] = MappingProxyType(
 )
 
 
-_SHRINKAGE = Spec(doc="Ledoit-Wolf shrinkage intensity, forced", lo=0.0, hi=1.0)
+_SHRINKAGE = declare(doc="Ledoit-Wolf shrinkage intensity, forced", ge=0.0, le=1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,14 +61,12 @@ class FeatureParams:
     ssc_threshold: a slope sign change counts only if (x_k - x_k-1)(x_k - x_k+1) >= it.
     """
 
-    window_samples: int = param(50, lo=3, unit="samples", doc="length of a window")
-    increment_samples: int = param(10, lo=1, unit="samples", doc="a new window every this many")
-    zc_threshold: float = param(3.0, lo=0.0, hi=1e9, doc="noise threshold of a zero crossing")
-    ssc_threshold: float = param(3.0, lo=0.0, hi=1e9, doc="noise threshold of a slope change")
-    n_channels: int = param(8, lo=1, doc="EMG channels")
-    sample_rate_hz: float = param(
-        200.0, lo=0.0, lo_open=True, hi=1e6, unit="Hz", doc="EMG sample rate"
-    )
+    window_samples: int = param(50, ge=3, unit="samples", doc="length of a window")
+    increment_samples: int = param(10, ge=1, unit="samples", doc="a new window every this many")
+    zc_threshold: float = param(3.0, ge=0.0, le=1e9, doc="noise threshold of a zero crossing")
+    ssc_threshold: float = param(3.0, ge=0.0, le=1e9, doc="noise threshold of a slope change")
+    n_channels: int = param(8, ge=1, doc="EMG channels")
+    sample_rate_hz: float = param(200.0, gt=0.0, le=1e6, unit="Hz", doc="EMG sample rate")
 
     def __post_init__(self) -> None:
         check_params(self)
@@ -100,13 +98,9 @@ class PostParams:
     """Live post-processing. A class needs a strict majority of the last vote_windows windows;
     a direction class must stay the voted class for hold_s before its command is issued."""
 
-    reject_below: float = param(
-        0.6, lo=0.0, hi=1.0, doc="windows whose best probability is below it abstain"
-    )
-    vote_windows: int = param(5, lo=1, hi=100, unit="windows", doc="length of the majority vote")
-    hold_s: float = param(
-        0.3, lo=0.0, hi=3600.0, unit="s", doc="a direction must hold this long to be issued"
-    )
+    reject_below: float = param(0.6, ge=0.0, le=1.0, doc="below this probability: abstain")
+    vote_windows: int = param(5, ge=1, le=100, unit="windows", doc="length of the majority vote")
+    hold_s: float = param(0.3, ge=0.0, le=3600.0, unit="s", doc="a direction holds this long")
 
     def __post_init__(self) -> None:
         check_params(self)

@@ -40,18 +40,9 @@ class WheelIndex(enum.IntEnum):
 class MecanumGeometry:
     """Wheel radius and the half-distances from the chassis centre to the wheel contact points."""
 
-    wheel_radius_m: float = param(0.05, lo=0.0, lo_open=True, hi=1.0, unit="m", doc="r")
-    half_length_m: float = param(
-        0.2, lo=0.0, lo_open=True, hi=5.0, unit="m", doc="lx: centre to the front axle"
-    )
-    half_width_m: float = param(
-        0.2,
-        lo=0.0,
-        lo_open=True,
-        hi=5.0,
-        unit="m",
-        doc="ly: centre to a wheel's mid-plane, sideways",
-    )
+    wheel_radius_m: float = param(0.05, gt=0.0, le=1.0, unit="m", doc="r")
+    half_length_m: float = param(0.2, gt=0.0, le=5.0, unit="m", doc="lx: centre to front axle")
+    half_width_m: float = param(0.2, gt=0.0, le=5.0, unit="m", doc="ly: centre to wheel plane")
 
     def __post_init__(self) -> None:
         check_params(self)

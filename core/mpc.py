@@ -61,39 +61,20 @@ class MpcParams:
     form of the unconstrained problem (tests/core/test_mpc.py).
     """
 
-    period_s: float = param(0.05, lo=0.001, hi=1.0, unit="s", doc="T, the model's time step")
-    horizon: int = param(3, lo=1, hi=100, unit="steps", doc="Phi, the prediction horizon")
-    control_horizon: int = param(
-        2, lo=1, hi=Ref("horizon"), unit="steps", doc="Psi, the number of free increments du"
-    )
-    q_weight: float = param(2000.0, lo=1e-6, hi=1e6, doc="Lambda_Q = q I, the state weight")
-    r_weight: float = param(40.0, lo=1e-6, hi=1e6, doc="Lambda_R = r I, the increment weight")
-    u_max: float = param(
-        1.5,
-        lo=0.0,
-        lo_open=True,
-        hi=10.0,
-        doc="|u| bound, each entry (m/s for the first two, rad/s for the third)",
-    )
-    du_max: float = param(
-        10.0, lo=0.0, lo_open=True, hi=100.0, doc="|du| bound per step, each entry"
-    )
-    xe_max: float = param(
-        10.0,
-        lo=0.0,
-        lo_open=True,
-        hi=100.0,
-        doc="|X_e| bound on the predicted states, each entry (m, m, rad)",
-    )
-    max_iter: int = param(200, lo=1, hi=100000, doc="OSQP iterations per solve")
-    eps_abs: float = param(1e-7, lo=1e-12, hi=1.0, doc="OSQP absolute tolerance")
-    eps_rel: float = param(1e-7, lo=1e-12, hi=1.0, doc="OSQP relative tolerance")
-    check_termination: int = param(
-        5, lo=1, hi=10000, doc="OSQP checks convergence every this many iterations"
-    )
-    failure_decay: float = param(
-        0.5, lo=0.0, hi=1.0, doc="on a failed solve: applied twist = previous twist * decay"
-    )
+    period_s: float = param(0.05, ge=0.001, le=1.0, unit="s", doc="T, the model's time step")
+    horizon: int = param(3, ge=1, le=100, unit="steps", doc="Phi, the prediction horizon")
+    control_horizon: int = param(2, ge=1, le=Ref("horizon"), unit="steps", doc="Psi, free du's")
+    q_weight: float = param(2000.0, ge=1e-6, le=1e6, doc="Lambda_Q = q I, the state weight")
+    r_weight: float = param(40.0, ge=1e-6, le=1e6, doc="Lambda_R = r I, the increment weight")
+    # u_max, du_max and xe_max bound each entry: m/s, m/s, rad/s for u; m, m, rad for X_e.
+    u_max: float = param(1.5, gt=0.0, le=10.0, doc="|u| bound")
+    du_max: float = param(10.0, gt=0.0, le=100.0, doc="|du| bound per step")
+    xe_max: float = param(10.0, gt=0.0, le=100.0, doc="|X_e| bound on the predicted states")
+    max_iter: int = param(200, ge=1, le=100000, doc="OSQP iterations per solve")
+    eps_abs: float = param(1e-7, ge=1e-12, le=1.0, doc="OSQP absolute tolerance")
+    eps_rel: float = param(1e-7, ge=1e-12, le=1.0, doc="OSQP relative tolerance")
+    check_termination: int = param(5, ge=1, le=10000, doc="OSQP convergence check interval")
+    failure_decay: float = param(0.5, ge=0.0, le=1.0, doc="failed solve: previous twist * decay")
 
     def __post_init__(self) -> None:
         check_params(self)

@@ -2,16 +2,16 @@
 
 A parameter dataclass declares each field once,
 
-    speed_limit_mps: float = param(0.2, lo=0.0, lo_open=True, hi=2.0, unit="m/s", doc="...")
+    speed_limit_mps: float = param(0.2, gt=0.0, le=2.0, unit="m/s", doc="top linear speed")
 
 and calls `check_params(self)` first thing in `__post_init__`. Validation, the config's error
 messages and the console's input ranges read that declaration (`spec_of`, `Spec.describe`,
 `Spec.limits`), so a range is written in one place.
 
 What `check_params` checks, by the field's annotation:
-- float: a real number (not a bool), finite, inside [lo, hi] (an end left out with lo_open /
-  hi_open), one of `choices` when they are given;
-- int: an integer (not a bool), inside [lo, hi], one of `choices`;
+- float: a real number (not a bool), finite, inside the range (ge / gt: at least / more than;
+  le / lt: at most / less than), one of `choices` when they are given;
+- int: an integer (not a bool), inside the range, one of `choices`;
 - bool, str, an enum, another dataclass: an instance of it (a str one of `choices`);
 - tuple[X, X] / tuple[X, ...]: a tuple (of that length), each entry checked as an X against
   the same declaration (messages name `field[i]`);
@@ -75,7 +75,8 @@ Bound = float | Ref | None
 
 @dataclass(frozen=True, slots=True)
 class Spec:
-    """The declaration of one field (see the module docstring)."""
+    """The declaration of one field (see the module docstring; made by `declare`). lo / hi: the
+    ends of the range, None where open-ended; lo_open / hi_open: that end is excluded."""
 
     doc: str
     lo: Bound = None
@@ -118,19 +119,38 @@ class Spec:
         return ""
 
 
-def param(
-    default: _T,
+def declare(
     *,
     doc: str,
-    lo: Bound = None,
-    hi: Bound = None,
+    ge: Bound = None,
+    gt: Bound = None,
+    le: Bound = None,
+    lt: Bound = None,
     unit: str = "",
-    lo_open: bool = False,
-    hi_open: bool = False,
     choices: Sequence[Any] = (),
-) -> _T:
-    """A dataclass field with its declaration (see the module docstring)."""
-    spec = Spec(doc, lo, hi, unit, lo_open, hi_open, tuple(choices))
+) -> Spec:
+    """A declaration: doc, the range (ge / gt: at least / more than; le / lt: at most / less
+    than, at most one of each pair), unit and choices."""
+    if (ge is not None and gt is not None) or (le is not None and lt is not None):
+        raise TypeError("declare: give at most one of ge / gt and one of le / lt")
+    lo, hi = (gt if ge is None else ge), (lt if le is None else le)
+    return Spec(doc, lo, hi, unit, gt is not None, lt is not None, tuple(choices))
+
+
+class Declaration(typing.TypedDict, total=False):
+    """The keywords of `declare` after doc, for `param`."""
+
+    ge: Bound
+    gt: Bound
+    le: Bound
+    lt: Bound
+    unit: str
+    choices: Sequence[Any]
+
+
+def param(default: _T, *, doc: str, **declaration: typing.Unpack[Declaration]) -> _T:
+    """A dataclass field with its declaration (`declare`; see the module docstring)."""
+    spec = declare(doc=doc, **declaration)
     return dataclasses.field(default=default, metadata={_META_KEY: spec})
 
 

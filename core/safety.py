@@ -75,31 +75,12 @@ class SafetyParams:
     footprint_radius_m + hard_stop_distance_m from the base origin (0.25 m by default).
     """
 
-    speed_limit_mps: float = param(
-        0.2, lo=0.0, lo_open=True, hi=2.0, unit="m/s", doc="top linear speed (vector norm)"
-    )
-    accel_limit_mps2: float = param(
-        1.0, lo=0.0, lo_open=True, hi=100.0, unit="m/s^2", doc="top change of linear velocity"
-    )
-    yaw_rate_limit_radps: float = param(
-        0.5, lo=0.0, lo_open=True, hi=10.0, unit="rad/s", doc="top yaw rate"
-    )
-    hard_stop_distance_m: float = param(
-        0.05,
-        lo=0.0,
-        lo_open=True,
-        hi=5.0,
-        unit="m",
-        doc="gap between the footprint and the nearest laser return below which no approach",
-    )
-    footprint_radius_m: float = param(
-        0.2,
-        lo=0.0,
-        lo_open=True,
-        hi=5.0,
-        unit="m",
-        doc="the robot's footprint as a circle around the base origin, for the hard stop",
-    )
+    speed_limit_mps: float = param(0.2, gt=0.0, le=2.0, unit="m/s", doc="top speed (vector norm)")
+    accel_limit_mps2: float = param(1.0, gt=0.0, le=100.0, unit="m/s^2", doc="top acceleration")
+    yaw_rate_limit_radps: float = param(0.5, gt=0.0, le=10.0, unit="rad/s", doc="top yaw rate")
+    # The hard stop keeps this gap between the footprint circle and the nearest return.
+    hard_stop_distance_m: float = param(0.05, gt=0.0, le=5.0, unit="m", doc="hard-stop gap")
+    footprint_radius_m: float = param(0.2, gt=0.0, le=5.0, unit="m", doc="robot radius")
 
     def __post_init__(self) -> None:
         check_params(self)

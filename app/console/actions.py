@@ -28,7 +28,7 @@ from app.loop import (
 )
 from core.emg import StiffnessParams
 from core.ntbug import NTBugParams
-from core.params import ParamError, Ref, Spec, check_params, check_value, param
+from core.params import ParamError, Ref, check_params, check_value, declare, param
 from core.types import Gesture, GestureOrigin
 
 
@@ -99,29 +99,19 @@ def updated_params(current: P, **changes: Any) -> P | str:
 class DemoWorldParams:
     """Limits of the demo-world controls."""
 
-    box_size_min_m: float = param(
-        0.1, lo=0.0, lo_open=True, hi=10.0, unit="m", doc="the smallest box the page places"
-    )
-    box_size_max_m: float = param(
-        1.5, lo=Ref("box_size_min_m"), hi=10.0, unit="m", doc="the largest box the page places"
-    )
-    box_ahead_m: float = param(
-        1.2,
-        lo=0.0,
-        lo_open=True,
-        hi=10.0,
-        unit="m",
-        doc='"box ahead" places the box this far along the command',
-    )
+    box_size_min_m: float = param(0.1, gt=0.0, le=10.0, unit="m", doc="smallest box side")
+    box_size_max_m: float = param(1.5, ge=Ref("box_size_min_m"), le=10.0, unit="m", doc="largest")
+    # "box ahead" places the box this far along the command
+    box_ahead_m: float = param(1.2, gt=0.0, le=10.0, unit="m", doc="distance of a box ahead")
 
     def __post_init__(self) -> None:
         check_params(self)
 
 
-_BOX_SIZE = Spec(
-    doc="side of a demo box", lo=Ref("box_size_min_m"), hi=Ref("box_size_max_m"), unit="m"
+_BOX_SIZE = declare(
+    doc="side of a demo box", ge=Ref("box_size_min_m"), le=Ref("box_size_max_m"), unit="m"
 )
-_EFFORT = Spec(doc="the demo arm's effort, standing in for the stiffness arm", lo=0.0, hi=1.0)
+_EFFORT = declare(doc="the demo arm's effort, standing in for the stiffness arm", ge=0.0, le=1.0)
 
 
 class ConsoleActions:

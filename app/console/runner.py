@@ -66,23 +66,13 @@ class RunnerParams:
     small machine; lowering it needs CAP_SYS_NICE (root, or a raised RLIMIT_NICE), without it
     the thread keeps the process's priority and says so in the event log."""
 
-    period_s: float = param(0.05, lo=0.001, hi=1.0, unit="s", doc="the loop's tick period")
-    history_s: float = param(
-        30.0, lo=Ref("period_s"), hi=3600.0, unit="s", doc="length of the plotted history"
-    )
-    costmap_every_ticks: int = param(
-        4, lo=1, hi=1000, unit="ticks", doc="the costmap image is refreshed this often"
-    )
-    max_consecutive_failures: int = param(
-        10, lo=1, hi=10000, unit="ticks", doc="failed ticks in a row that latch the e-stop"
-    )
-    timing_samples: int = param(
-        12000, lo=10, hi=10_000_000, doc="tick timings kept (about 10 min at 20 Hz)"
-    )
-    events_kept: int = param(500, lo=1, hi=100_000, doc="event-log lines kept")
-    thread_nice: int | None = param(
-        -10, lo=-20, hi=19, doc="the loop thread's niceness (Linux, per thread); None: unchanged"
-    )
+    period_s: float = param(0.05, ge=0.001, le=1.0, unit="s", doc="the loop's tick period")
+    history_s: float = param(30.0, ge=Ref("period_s"), le=3600.0, unit="s", doc="plot history")
+    costmap_every_ticks: int = param(4, ge=1, le=1000, unit="ticks", doc="costmap image rate")
+    max_consecutive_failures: int = param(10, ge=1, le=10000, doc="failed ticks to e-stop")
+    timing_samples: int = param(12000, ge=10, le=10_000_000, doc="tick timings kept (~10 min)")
+    events_kept: int = param(500, ge=1, le=100_000, doc="event-log lines kept")
+    thread_nice: int | None = param(-10, ge=-20, le=19, doc="niceness (Linux); None: unchanged")
 
     def __post_init__(self) -> None:
         check_params(self)

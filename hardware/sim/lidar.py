@@ -30,25 +30,13 @@ _FULL_CIRCLE_DEG = 360.0
 class LidarParams:
     """The simulated laser. fov_deg is a whole multiple of resolution_deg."""
 
-    range_m: float = param(8.0, lo=0.0, lo_open=True, unit="m", doc="maximum range")
-    resolution_deg: float = param(
-        0.18, lo=0.0, lo_open=True, hi=90.0, unit="deg", doc="angle between two beams"
-    )
-    fov_deg: float = param(
-        360.0, lo=0.0, lo_open=True, hi=_FULL_CIRCLE_DEG, unit="deg", doc="field of view"
-    )
-    mount_xy_m: tuple[float, float] = param(
-        (0.0, 0.0), unit="m", doc="the sensor's position in the robot frame"
-    )
-    mount_yaw_rad: float = param(
-        0.0, lo=-math.pi, hi=math.pi, unit="rad", doc="the sensor's yaw in the robot frame"
-    )
-    noise_std_m: float = param(
-        0.0, lo=0.0, hi=1.0, unit="m", doc="std of additive Gaussian range noise (0 = exact)"
-    )
-    rate_hz: float = param(
-        10.0, lo=0.0, lo_open=True, hi=100.0, unit="Hz", doc="revolutions per second"
-    )
+    range_m: float = param(8.0, gt=0.0, unit="m", doc="maximum range")
+    resolution_deg: float = param(0.18, gt=0.0, le=90.0, unit="deg", doc="between two beams")
+    fov_deg: float = param(360.0, gt=0.0, le=_FULL_CIRCLE_DEG, unit="deg", doc="field of view")
+    mount_xy_m: tuple[float, float] = param((0.0, 0.0), unit="m", doc="position on the robot")
+    mount_yaw_rad: float = param(0.0, ge=-math.pi, le=math.pi, unit="rad", doc="yaw on the robot")
+    noise_std_m: float = param(0.0, ge=0.0, le=1.0, unit="m", doc="std of range noise (0: none)")
+    rate_hz: float = param(10.0, gt=0.0, le=100.0, unit="Hz", doc="revolutions per second")
 
     def __post_init__(self) -> None:
         check_params(self)

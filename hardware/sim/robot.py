@@ -41,16 +41,10 @@ class RobotSimParams:
     """The simulated base. wheel_speed_max_radps = 10 rad/s is 0.5 m/s at r = 0.05 m."""
 
     geometry: MecanumGeometry = param(MecanumGeometry(), doc="wheel layout")
-    actuator_lag_s: float = param(
-        0.05, lo=0.0, hi=10.0, unit="s", doc="first-order time constant of every wheel (0: ideal)"
-    )
-    wheel_speed_max_radps: float = param(
-        10.0, lo=0.0, lo_open=True, unit="rad/s", doc="wheel speed saturation"
-    )
-    odom_noise_std: float = param(
-        0.0, lo=0.0, hi=1.0, doc="odometry error per metre travelled, a fraction (0: exact)"
-    )
-    seed: int = param(0, lo=0, doc="seed of the odometry noise")
+    actuator_lag_s: float = param(0.05, ge=0.0, le=10.0, unit="s", doc="wheel lag (0: ideal)")
+    wheel_speed_max_radps: float = param(10.0, gt=0.0, unit="rad/s", doc="wheel saturation")
+    odom_noise_std: float = param(0.0, ge=0.0, le=1.0, doc="odometry error per metre (0: none)")
+    seed: int = param(0, ge=0, doc="seed of the odometry noise")
 
     def __post_init__(self) -> None:
         check_params(self)
