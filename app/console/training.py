@@ -648,6 +648,8 @@ class TrainingPanel:
         self._show("status", classifier_html(source, mode))
         if mode is not self._seen_mode:  # follow the loop (not a pending operator choice)
             self._seen_mode = mode
+            with self._lock:
+                self._mode = mode  # the mode in use, kept across a reset (the config's at start)
             if self.source.value != mode.value:
                 self.source.value = mode.value  # type: ignore[misc]
 
@@ -718,7 +720,7 @@ class TrainingPanel:
                 source.set_model(model)
             except ValueError as err:
                 runner.log_event(f"classifier model not re-installed: {err}")
-        if mode is not GestureSourceMode.ARMBAND:
+        if mode is not runner.loop.gesture_mode:
             runner.post(SetGestureSource(mode, client="kept across the reset"))
 
     def _apply_arm(self, runner: LoopRunner, phase: Phase | None) -> None:

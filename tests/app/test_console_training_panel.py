@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from app.config import Config
+from app.config import Config, LoopParams
 from app.console.app import ConsoleApp, ConsoleOptions
 from app.console.training import TrainingPanel, find_classifier
 from app.loop import GestureSourceMode
@@ -136,3 +136,37 @@ def test_train_use_select_and_keep_across_a_reset(console: ConsoleApp, tmp_path:
         timeout_s=5.0,
         what="model, source and demo arm kept across the reset",
     )
+
+
+def test_the_configured_gesture_source_is_shown_and_an_operator_choice_kept(
+    tmp_path: Path,
+) -> None:
+    """[loop] gesture_source: the console starts in it and the selector shows it; a choice the
+    operator makes afterwards survives a robot reset (the new loop starts in the config's)."""
+    config = Config(loop=LoopParams(gesture_source=GestureSourceMode.BUTTONS))
+    app = ConsoleApp(config, ConsoleOptions(port=free_port(), environment_map=False))
+    app.start()
+    try:
+        access = getattr(app, "access", None)  # a local client may drive
+        if access is not None:
+            access.admit(HOLDER, path=None, remote_host="127.0.0.1")
+        app.lease.connect(HOLDER)
+        panel = _panel(app)
+        assert app.runner.loop.gesture_mode is GestureSourceMode.BUTTONS
+        wait_until(lambda: panel.source.value == "buttons only", timeout_s=5.0, what="the selector")
+        panel._on_source(Ev(HOLDER, target=_value("armband poses")))
+        wait_until(
+            lambda: app.runner.loop.gesture_mode is GestureSourceMode.ARMBAND,
+            timeout_s=5.0,
+            what="armband poses",
+        )
+        old = app.runner
+        app.actions.reset_robot(HOLDER)
+        wait_until(lambda: app.runner is not old, timeout_s=5.0, what="the rebuilt backend")
+        wait_until(
+            lambda: app.runner.loop.gesture_mode is GestureSourceMode.ARMBAND,
+            timeout_s=5.0,
+            what="the operator's choice kept across the reset",
+        )
+    finally:
+        app.stop()
