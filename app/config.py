@@ -54,7 +54,7 @@ from core.params import ParamError, Ref, check_params, param, show_number
 from core.safety import SafetyParams
 
 _ONE_PERIOD = Ref("period_s")
-ARMBAND = GestureSourceMode.ARMBAND
+_ARMBAND = GestureSourceMode.ARMBAND
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,7 +73,7 @@ class LoopParams:
     # The safety stage stops the robot (MPC_FAILURE) once the MPC has failed this many ticks in
     # a row; fewer are ridden out on the decaying previous command.
     mpc_failures_to_stop: int = param(3, ge=1, le=100, unit="ticks", doc="MPC failures to stop")
-    gesture_source: GestureSourceMode = param(ARMBAND, doc="the gesture sources obeyed at start")
+    gesture_source: GestureSourceMode = param(_ARMBAND, doc="the gesture sources obeyed at start")
 
     def __post_init__(self) -> None:
         check_params(self)
