@@ -34,18 +34,24 @@ def _value(v: object) -> SimpleNamespace:
     return SimpleNamespace(value=v)
 
 
-@pytest.fixture
-def console(tmp_path: Path) -> Any:
-    app = ConsoleApp(Config(), ConsoleOptions(port=free_port(), environment_map=False))
+def _started(config: Config, sessions_dir: Path) -> ConsoleApp:
+    """A demo console with the holder and a viewer connected (local clients may drive)."""
+    app = ConsoleApp(config, ConsoleOptions(port=free_port(), environment_map=False))
     app.start()
-    access = getattr(app, "access", None)  # local clients may drive
+    access = getattr(app, "access", None)
     if access is not None:
         for cid in (HOLDER, VIEWER):
             access.admit(cid, path=None, remote_host="127.0.0.1")
     app.lease.connect(HOLDER)
     app.lease.connect(VIEWER)
     assert app.page is not None
-    app.page.training.sessions_dir = tmp_path
+    app.page.training.sessions_dir = sessions_dir
+    return app
+
+
+@pytest.fixture
+def console(tmp_path: Path) -> Any:
+    app = _started(Config(), tmp_path)
     yield app
     app.stop()
 
@@ -118,15 +124,7 @@ def test_train_use_select_and_keep_across_a_reset(console: ConsoleApp, tmp_path:
     snap = console.latest()
     assert snap is not None and snap.record.last_gesture_origin is GestureOrigin.CLASSIFIER
 
-    panel._on_source(Ev(HOLDER, target=_value("buttons only")))
-    wait_until(
-        lambda: console.runner.loop.gesture_mode is GestureSourceMode.BUTTONS,
-        timeout_s=5.0,
-        what="buttons only",
-    )
-    old = console.runner
-    console.actions.reset_robot(HOLDER)
-    wait_until(lambda: console.runner is not old, timeout_s=5.0, what="the rebuilt backend")
+    _select_source_then_reset(console, GestureSourceMode.BUTTONS)
     wait_until(
         lambda: (
             console.runner.loop.gesture_mode is GestureSourceMode.BUTTONS
@@ -138,31 +136,27 @@ def test_train_use_select_and_keep_across_a_reset(console: ConsoleApp, tmp_path:
     )
 
 
+def _select_source_then_reset(app: ConsoleApp, mode: GestureSourceMode) -> None:
+    """The holder selects `mode`; once the loop runs in it, the robot is reset and the backend
+    rebuilt."""
+    _panel(app)._on_source(Ev(HOLDER, target=_value(mode.value)))
+    wait_until(lambda: app.runner.loop.gesture_mode is mode, timeout_s=5.0, what=mode.value)
+    old = app.runner
+    app.actions.reset_robot(HOLDER)
+    wait_until(lambda: app.runner is not old, timeout_s=5.0, what="the rebuilt backend")
+
+
 def test_the_configured_gesture_source_is_shown_and_an_operator_choice_kept(
     tmp_path: Path,
 ) -> None:
     """[loop] gesture_source: the console starts in it and the selector shows it; a choice the
     operator makes afterwards survives a robot reset (the new loop starts in the config's)."""
-    config = Config(loop=LoopParams(gesture_source=GestureSourceMode.BUTTONS))
-    app = ConsoleApp(config, ConsoleOptions(port=free_port(), environment_map=False))
-    app.start()
+    app = _started(Config(loop=LoopParams(gesture_source=GestureSourceMode.BUTTONS)), tmp_path)
     try:
-        access = getattr(app, "access", None)  # a local client may drive
-        if access is not None:
-            access.admit(HOLDER, path=None, remote_host="127.0.0.1")
-        app.lease.connect(HOLDER)
         panel = _panel(app)
         assert app.runner.loop.gesture_mode is GestureSourceMode.BUTTONS
-        wait_until(lambda: panel.source.value == "buttons only", timeout_s=5.0, what="the selector")
-        panel._on_source(Ev(HOLDER, target=_value("armband poses")))
-        wait_until(
-            lambda: app.runner.loop.gesture_mode is GestureSourceMode.ARMBAND,
-            timeout_s=5.0,
-            what="armband poses",
-        )
-        old = app.runner
-        app.actions.reset_robot(HOLDER)
-        wait_until(lambda: app.runner is not old, timeout_s=5.0, what="the rebuilt backend")
+        wait_until(lambda: panel.source.value == "buttons only", timeout_s=5.0, what="selector")
+        _select_source_then_reset(app, GestureSourceMode.ARMBAND)
         wait_until(
             lambda: app.runner.loop.gesture_mode is GestureSourceMode.ARMBAND,
             timeout_s=5.0,
