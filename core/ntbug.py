@@ -79,6 +79,7 @@ from core.escape import (
     choose_side,
     estimate_sides,
 )
+from core.params import Ref, check_params, param
 
 HALF_PI = math.pi / 2.0
 TWO_PI = 2.0 * math.pi
@@ -117,80 +118,65 @@ class Variant(enum.Enum):
 
 @dataclass(frozen=True, slots=True)
 class NTBugParams:
-    """Planner parameters; defaults are the paper's (exp 1/2) plus the robust guards."""
+    """Planner parameters; defaults are the paper's (exp 1/2) plus the robust guards (the module
+    docstring says what each guard does)."""
 
-    planner: Planner = Planner.NTBUG2
-    variant: Variant = Variant.ROBUST
-    safe_distance_m: float = 0.55
-    escape_side: EscapeSide = EscapeSide.AUTO
-    line_tolerance_m: float = 0.002
-    angle_tolerance_rad: float = 0.05
-    approach_margin_rad: float = 0.05
-    departure_m: float = 0.05
-    min_progress_m: float = 0.05
-    exit_margin_m: float = 0.03
-    angle_hysteresis_rad: float = 0.1
-    radial_gain_rad_per_m: float = 3.0
-    radial_max_rad: float = 0.4
-    return_band_m: float = 0.03
-    line_gain_per_m: float = 20.0
-    line_max_rad: float = 0.6
-    side_tie_m: float = 0.1
-    side_grid_m: float = 0.05
-    side_motion_window_s: float = 1.0
-    side_motion_min_m: float = 0.05
-    trap_turn_margin_rad: float = math.pi / 4.0
-    trap_leave_m: float = 1.0
-    trap_revisit_m: float = 0.25
-    pocket_half_width_m: float = 1.1
-    pocket_lookahead_m: float = 3.0
+    planner: Planner = param(Planner.NTBUG2, doc="NT-Bug1 or NT-Bug2")
+    variant: Variant = param(Variant.ROBUST, doc="the printed algorithms or the robust reading")
+    safe_distance_m: float = param(0.55, ge=0.05, le=5.0, unit="m", doc="l_safe")
+    escape_side: EscapeSide = param(EscapeSide.AUTO, doc="theta_esc: left, right or per encounter")
+    line_tolerance_m: float = param(0.002, ge=1e-5, le=0.5, unit="m", doc="d_sigma (literal)")
+    angle_tolerance_rad: float = param(
+        0.05, ge=1e-4, le=0.5, unit="rad", doc='"theta_obs = theta_mode" within this'
+    )
+    approach_margin_rad: float = param(
+        0.05, ge=0.0, le=0.5, unit="rad", doc="approach guard beyond pi/2"
+    )
+    departure_m: float = param(0.05, ge=0.0, le=1.0, unit="m", doc="departure guard")
+    min_progress_m: float = param(0.05, ge=0.0, le=2.0, unit="m", doc="progress guard")
+    exit_margin_m: float = param(0.03, ge=0.0, le=1.0, unit="m", doc="3 -> 0 beyond l_safe by")
+    angle_hysteresis_rad: float = param(
+        0.1, ge=0.0, le=0.5, unit="rad", doc="hysteresis of the pi/2 tests"
+    )
+    radial_gain_rad_per_m: float = param(
+        3.0, ge=0.0, le=100.0, unit="rad/m", doc="pattern 1's turn per metre off l_safe"
+    )
+    radial_max_rad: float = param(0.4, ge=0.0, le=1.0, unit="rad", doc="pattern 1's turn at most")
+    return_band_m: float = param(0.03, ge=1e-4, le=0.5, unit="m", doc="a return within |d| <")
+    line_gain_per_m: float = param(20.0, ge=0.0, le=1000.0, unit="1/m", doc="line hold's k")
+    line_max_rad: float = param(
+        0.6, ge=0.0, le=HALF_PI, unit="rad", doc="line hold's turn at most (patterns 0, 3)"
+    )
+    side_tie_m: float = param(
+        0.1, ge=0.0, le=10.0, unit="m", doc="AUTO: detours closer than this are a tie"
+    )
+    side_grid_m: float = param(
+        0.05, ge=0.005, le=0.5, unit="m", doc="AUTO: coarse grid of the obstacle estimate"
+    )
+    side_motion_window_s: float = param(
+        1.0, ge=0.1, le=10.0, unit="s", doc="AUTO: age of the map snapshot for motion"
+    )
+    side_motion_min_m: float = param(
+        0.05, ge=0.005, le=5.0, unit="m", doc="AUTO: both edges moved at least this: moving"
+    )
+    trap_turn_margin_rad: float = param(
+        math.pi / 4.0, ge=0.0, le=TWO_PI, unit="rad", doc="trap: turned beyond 2 pi by"
+    )
+    trap_leave_m: float = param(
+        1.0, ge=0.05, le=100.0, unit="m", doc="trap: path before a revisit counts"
+    )
+    trap_revisit_m: float = param(
+        0.25, ge=0.01, lt=Ref("trap_leave_m"), unit="m", doc="trap: back within this of the start"
+    )
+    pocket_half_width_m: float = param(
+        1.1, ge=0.0, le=10.0, unit="m", doc="pockets: walls within this of the line (0: off)"
+    )
+    pocket_lookahead_m: float = param(
+        3.0, ge=0.0, le=50.0, unit="m", doc="pockets: looked for this far ahead"
+    )
 
     def __post_init__(self) -> None:
-        if not isinstance(self.planner, Planner):
-            raise ValueError(f"planner: expected one of ntbug1, ntbug2, got {self.planner!r}")
-        if not isinstance(self.variant, Variant):
-            raise ValueError(f"variant: expected one of literal, robust, got {self.variant!r}")
-        if not isinstance(self.escape_side, EscapeSide):
-            raise ValueError(
-                f"escape_side: expected one of left, right, auto, got {self.escape_side!r}"
-            )
-        _positive = {
-            "safe_distance_m": (self.safe_distance_m, 0.05, 5.0),
-            "line_tolerance_m": (self.line_tolerance_m, 1e-5, 0.5),
-            "angle_tolerance_rad": (self.angle_tolerance_rad, 1e-4, 0.5),
-            "return_band_m": (self.return_band_m, 1e-4, 0.5),
-            "side_grid_m": (self.side_grid_m, 0.005, 0.5),
-            "side_motion_window_s": (self.side_motion_window_s, 0.1, 10.0),
-            "side_motion_min_m": (self.side_motion_min_m, 0.005, 5.0),
-            "trap_leave_m": (self.trap_leave_m, 0.05, 100.0),
-            "trap_revisit_m": (self.trap_revisit_m, 0.01, 10.0),
-        }
-        for name, (value, lo, hi) in _positive.items():
-            if not (lo <= value <= hi):
-                raise ValueError(f"{name}: expected {lo} .. {hi}, got {value}")
-        _nonneg = {
-            "approach_margin_rad": (self.approach_margin_rad, 0.5),
-            "departure_m": (self.departure_m, 1.0),
-            "min_progress_m": (self.min_progress_m, 2.0),
-            "exit_margin_m": (self.exit_margin_m, 1.0),
-            "angle_hysteresis_rad": (self.angle_hysteresis_rad, 0.5),
-            "radial_gain_rad_per_m": (self.radial_gain_rad_per_m, 100.0),
-            "radial_max_rad": (self.radial_max_rad, 1.0),
-            "line_gain_per_m": (self.line_gain_per_m, 1000.0),
-            "line_max_rad": (self.line_max_rad, HALF_PI),
-            "side_tie_m": (self.side_tie_m, 10.0),
-            "trap_turn_margin_rad": (self.trap_turn_margin_rad, TWO_PI),
-            "pocket_half_width_m": (self.pocket_half_width_m, 10.0),
-            "pocket_lookahead_m": (self.pocket_lookahead_m, 50.0),
-        }
-        for name, (value, hi) in _nonneg.items():
-            if not (0.0 <= value <= hi):
-                raise ValueError(f"{name}: expected 0 .. {hi}, got {value}")
-        if self.trap_revisit_m >= self.trap_leave_m:
-            raise ValueError(
-                f"trap_revisit_m: expected less than trap_leave_m = {self.trap_leave_m}, "
-                f"got {self.trap_revisit_m}"
-            )
+        check_params(self)
 
 
 @dataclass(frozen=True, slots=True)
