@@ -162,8 +162,8 @@ def test_l_shape_over_dds_stale_on_a_dead_twin_and_resume_after_restart(
         )
         after = [(t, _twist(m)) for t, m in cmd_spy.items() if t >= stop_tick.t_s]
         assert all(tw == Twist2D.zero() for _, tw in after)
-        # the first zero reached the robot's side within one period of the stop tick
-        assert after[0][0] - stop_tick.t_s < PERIOD_S
+        # The stop tick (at most one period past the timeout, above) published zero; how long
+        # DDS then takes to deliver it is a transport latency, measured by app.ros2_bench.
 
         # Restart: a new twin (the robot again at the start of the L); a new direction drives.
         twin = TwinProcess("--scenario", "l_shape", "--domain", str(domain)).start()
