@@ -77,8 +77,16 @@ class FeatureParams:
     ssc_threshold: float = 3.0
     n_channels: int = 8
     sample_rate_hz: float = 200.0
+    # The stream the model is for (core.emg_stream checks a live stream against them):
+    units: str = "counts"  # a core.emg_stream.EmgUnits value; the thresholds are in it
+    channel_labels: tuple[str, ...] = ()  # () unlabelled, else one label per channel
 
     def __post_init__(self) -> None:
+        if self.channel_labels and len(self.channel_labels) != self.n_channels:
+            raise ValueError(
+                f"channel_labels must hold {self.n_channels} labels or none, got "
+                f"{len(self.channel_labels)}"
+            )
         _require_int("window_samples", self.window_samples, 3)
         _require_int("increment_samples", self.increment_samples, 1)
         _require_int("n_channels", self.n_channels, 1)
@@ -102,10 +110,17 @@ class FeatureParams:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown feature setting(s) {unknown}; known: {sorted(known)}")
-        missing = sorted(known - set(data))
+        missing = sorted(known - set(data) - _FEATURE_KEYS_SINCE_V1)
         if missing:
             raise ValueError(f"missing feature setting(s) {missing}")
-        return FeatureParams(**dict(data))
+        values = dict(data)
+        if "channel_labels" in values:
+            values["channel_labels"] = tuple(str(v) for v in values["channel_labels"])
+        return FeatureParams(**values)
+
+
+_FEATURE_KEYS_SINCE_V1 = frozenset({"units", "channel_labels"})
+"""Feature settings older model files lack; they take the defaults (Myo: counts, unlabelled)."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,7 +18,7 @@ def write(tmp_path: Path, text: str) -> Path:
 
 def test_defaults_are_the_papers() -> None:
     c = Config()
-    assert c.stiffness.window_samples == 50 and c.stiffness.alpha == -0.01
+    assert c.stiffness.window_n == 50 and c.stiffness.alpha == -0.01
     assert (c.stiffness.zeta_min, c.stiffness.zeta_max) == (8.0, 80.0)
     assert (c.stiffness.v_min_mps, c.stiffness.v_max_mps) == (0.05, 0.15)
     assert c.planner.safe_distance_m == 0.55 and c.planner.line_tolerance_m == 0.002

@@ -97,7 +97,8 @@ def test_pipeline_by_hand_on_constant_input() -> None:
 @pytest.mark.parametrize(
     ("field", "value"),
     [
-        ("window_samples", 0),
+        ("window_samples", -1),
+        ("window_s", 0.0),
         ("alpha", 0.0),
         ("zeta_max", 8.0),
         ("v_min_mps", -0.1),
@@ -110,9 +111,11 @@ def test_params_validate(field: str, value: float) -> None:
         StiffnessParams(**{field: value})  # type: ignore[arg-type]
 
 
-def test_non_integer_samples_refused() -> None:
-    with pytest.raises(ValueError, match="integer"):
-        stiffness_batch(np.zeros((3, 8)), StiffnessParams())
+def test_non_numeric_samples_refused() -> None:
+    with pytest.raises(ValueError, match="integer counts or float"):
+        stiffness_batch(np.zeros((3, 8), dtype=np.complex128), StiffnessParams())
+    with pytest.raises(ValueError, match="integer counts or float"):
+        stiffness_batch(np.zeros((3, 8), dtype=bool), StiffnessParams())
 
 
 # ---------------------------------------------------------------- streaming
@@ -220,7 +223,7 @@ def _zeta_of_files(paths: list[Path], p: StiffnessParams) -> np.ndarray:
     parts = []
     for path in paths:
         samples = np.loadtxt(path, delimiter=",", dtype=np.int64, ndmin=2)
-        parts.append(stiffness_batch(samples, p)[p.window_samples - 1 :])
+        parts.append(stiffness_batch(samples, p)[p.window_n - 1 :])
     return np.concatenate(parts)
 
 

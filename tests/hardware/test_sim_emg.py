@@ -35,7 +35,7 @@ from tests.shared_data import DATA_DIR
 DATA = DATA_DIR / "emg" / "one-subject-myo"
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"real EMG data folder absent: {DATA}")
 PARAMS = StiffnessParams()  # w = 50, alpha = -0.01
-W = PARAMS.window_samples
+W = PARAMS.window_n
 
 
 def _load(path: Path) -> np.ndarray:
