@@ -1,10 +1,12 @@
 """`semg gestures train|eval`: fit the gesture classifier on class folders and score it.
 
-    semg gestures train ROOT... [--include GLOB] --out MODEL
+    semg gestures train ROOT... [--include GLOB] [--window-ms MS] [--increment-ms MS] --out MODEL
     semg gestures eval MODEL ROOT... [--include GLOB] [--json]
 
-ROOT holds class folders `<class>/<anything>.csv` (8 integer columns, no header, 200 Hz).
---include keeps only files whose name matches the glob (e.g. 'trial[1-3]_*').
+ROOT holds class folders `<class>/<anything>.csv` (8 integer columns, no header, 200 Hz unless
+--rate-hz says otherwise). --include keeps only files whose name matches the glob (e.g.
+'trial[1-3]_*'). The model file records the rate, channel count, labels and units it was trained
+on; eval, and live use, refuse a stream that differs (no resampling).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +28,7 @@ from numpy.typing import NDArray
 
 from app.emg_csv import N_CHANNELS, Recording, load_class_folders
 from app.errors import UserError
+from core.emg_stream import EmgStreamInfo, EmgUnits, feature_params_ms, fit_classifier_to_stream
 from core.gestures import FeatureParams, GestureDecoder, LdaModel, PostParams, features, windows
 
 LATENCY_STEPS = 400
@@ -85,14 +89,30 @@ def load_model(path: Path) -> LdaModel:
 # ---------------------------------------------------------------- train
 
 
-def run_train(args: argparse.Namespace) -> int:
+def _csv_stream(rate_hz: float) -> EmgStreamInfo:
+    """The stream the CSV recordings are: 8 unlabelled channels of int8 counts at rate_hz."""
     try:
-        params = FeatureParams(
-            window_samples=args.window_samples,
-            increment_samples=args.increment_samples,
+        return EmgStreamInfo(sample_rate_hz=rate_hz, n_channels=N_CHANNELS, units=EmgUnits.COUNTS)
+    except ValueError as err:
+        raise UserError(f"gestures: --rate-hz: {err}") from None
+
+
+def run_train(args: argparse.Namespace) -> int:
+    stream = _csv_stream(args.rate_hz)
+    try:
+        params = feature_params_ms(
+            window_ms=args.window_ms,
+            increment_ms=args.increment_ms,
+            stream=stream,
             zc_threshold=args.zc_threshold,
             ssc_threshold=args.ssc_threshold,
         )
+        if args.window_samples is not None or args.increment_samples is not None:
+            params = replace(
+                params,
+                window_samples=args.window_samples or params.window_samples,
+                increment_samples=args.increment_samples or params.increment_samples,
+            )
     except ValueError as err:
         raise UserError(f"gestures train: {err}") from None
     if args.shrinkage is not None and not 0.0 <= args.shrinkage <= 1.0:
@@ -229,9 +249,9 @@ def _print_report(result: dict[str, Any]) -> None:
 def run_eval(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     try:
-        model.check_compatible(model.feature_params, N_CHANNELS)
+        fit_classifier_to_stream(model.feature_params, _csv_stream(args.rate_hz))
     except ValueError as err:
-        raise UserError(f"{args.model}: {err} (recordings have {N_CHANNELS} columns)") from None
+        raise UserError(f"{args.model}: {err}") from None
     if not 0.0 <= args.reject_below <= 1.0:
         raise UserError(f"gestures eval: --reject-below must be in [0, 1], got {args.reject_below}")
     recordings = load_class_folders(
@@ -270,8 +290,24 @@ def add_parser(subparsers: Any) -> None:
     train.add_argument("roots", nargs="+", type=Path, metavar="ROOT")
     train.add_argument("--include", metavar="GLOB", help="only files whose name matches GLOB")
     train.add_argument("--out", type=Path, required=True, metavar="MODEL", help="model JSON")
-    train.add_argument("--window-samples", type=int, default=defaults.window_samples)
-    train.add_argument("--increment-samples", type=int, default=defaults.increment_samples)
+    train.add_argument(
+        "--window-ms", type=_finite_float, default=250.0, help="window length (default 250 ms)"
+    )
+    train.add_argument(
+        "--increment-ms", type=_finite_float, default=50.0, help="window step (default 50 ms)"
+    )
+    train.add_argument(
+        "--window-samples", type=int, default=None, help="window in samples (overrides ms)"
+    )
+    train.add_argument(
+        "--increment-samples", type=int, default=None, help="step in samples (overrides ms)"
+    )
+    train.add_argument(
+        "--rate-hz",
+        type=_finite_float,
+        default=defaults.sample_rate_hz,
+        help="the recordings' sample rate (default 200, the Myo's)",
+    )
     train.add_argument("--zc-threshold", type=_finite_float, default=defaults.zc_threshold)
     train.add_argument("--ssc-threshold", type=_finite_float, default=defaults.ssc_threshold)
     train.add_argument(
@@ -287,6 +323,12 @@ def add_parser(subparsers: Any) -> None:
     ev.add_argument("roots", nargs="+", type=Path, metavar="ROOT")
     ev.add_argument("--include", metavar="GLOB", help="only files whose name matches GLOB")
     ev.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    ev.add_argument(
+        "--rate-hz",
+        type=_finite_float,
+        default=defaults.sample_rate_hz,
+        help="the recordings' sample rate (default 200); a model of another rate is refused",
+    )
     ev.add_argument(
         "--reject-below", type=_finite_float, default=PostParams().reject_below, metavar="P"
     )

@@ -199,8 +199,8 @@ def fit_classifier_to_stream(
     else:
         if stream.n_channels != model_params.n_channels:
             raise ValueError(
-                f"the model expects {model_params.n_channels} EMG channels, {where} has "
-                f"{stream.n_channels}"
+                f"the model expects {model_params.n_channels} EMG channels, the stream has "
+                f"{stream.n_channels}: {stream.describe()}"
             )
         columns = list(range(stream.n_channels))
     seen = replace(model_params, channel_labels=model_labels)

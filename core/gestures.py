@@ -172,18 +172,19 @@ class GestureParams:
 # ---------------------------------------------------------------- windows and features
 
 
-def windows(samples: ArrayLike, params: FeatureParams) -> NDArray[np.int64]:
-    """Windows over a record: samples (n, C) integer -> (m, window_samples, C) int64.
+def windows(samples: ArrayLike, params: FeatureParams) -> NDArray[np.int64] | NDArray[np.float64]:
+    """Windows over a record: samples (n, C) -> (m, window_samples, C) int64 (float64 for
+    float samples).
 
     Window j covers samples [j * inc, j * inc + w); m = (n - w) // inc + 1 (0 if n < w).
     """
     arr = np.asarray(samples)
     if arr.ndim != 2 or arr.shape[1] != params.n_channels:
         raise ValueError(f"samples must be (n, {params.n_channels}), got shape {arr.shape}")
-    arr = arr.astype(np.int64, copy=False)
+    arr = arr.astype(np.float64 if arr.dtype.kind == "f" else np.int64, copy=False)
     w, inc = params.window_samples, params.increment_samples
     if arr.shape[0] < w:
-        return np.zeros((0, w, params.n_channels), dtype=np.int64)
+        return np.zeros((0, w, params.n_channels), dtype=arr.dtype)
     view = np.lib.stride_tricks.sliding_window_view(arr, w, axis=0)  # (n - w + 1, C, w)
     return np.ascontiguousarray(view[::inc].transpose(0, 2, 1))
 
@@ -609,7 +610,7 @@ class GestureDecoder:
             model.class_names, post=post, command_map=command_map, sample_rate_hz=fp.sample_rate_hz
         )
         self._params = fp
-        self._buf = np.zeros((0, fp.n_channels), dtype=np.int64)
+        self._buf = np.zeros((0, fp.n_channels), dtype=np.float64)
         self._n_total = 0  # samples pushed so far
         self._next_end = fp.window_samples  # exclusive end of the next window
 
@@ -618,14 +619,15 @@ class GestureDecoder:
         return self._n_total
 
     def push(self, samples: ArrayLike) -> list[Decision]:
-        """samples: (n, C) integer raw EMG -> the decisions of the windows completed by them."""
+        """samples: (n, C) raw EMG (integer or float) -> the decisions of the windows completed
+        by them."""
         fp = self._params
         arr = np.asarray(samples)
         if arr.ndim != 2 or arr.shape[1] != fp.n_channels:
             raise ValueError(f"samples must be (n, {fp.n_channels}), got shape {arr.shape}")
-        if not np.issubdtype(arr.dtype, np.integer):
-            raise ValueError(f"samples must be raw integer EMG values, got dtype {arr.dtype}")
-        buf = np.concatenate([self._buf, arr.astype(np.int64)], axis=0)
+        if arr.dtype.kind not in "iuf":
+            raise ValueError(f"samples must be raw EMG values (integer or float), got {arr.dtype}")
+        buf = np.concatenate([self._buf, arr.astype(np.float64)], axis=0)  # features are float64
         buf_start = self._n_total - self._buf.shape[0]  # absolute index of buf[0]
         self._n_total += arr.shape[0]
         w, inc = fp.window_samples, fp.increment_samples

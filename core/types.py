@@ -70,12 +70,14 @@ class Scan:
 class EmgChunk:
     """Raw EMG samples that arrived since the last read.
 
-    stamps_s: (n,) float64 sample times in the loop's clock; samples: (n, 8) int16 raw Myo
-    values (int8 range -128..127, widened so sums cannot overflow).
+    stamps_s: (n,) float64 sample times in the loop's clock; samples: (n, n_channels) raw
+    values in the source's units: int16 for the Myo (int8 range -128..127, widened so sums
+    cannot overflow), float64 for an amplifier (volts, microvolts; see the source's
+    `stream_info()`).
     """
 
     stamps_s: NDArray[np.float64]
-    samples: NDArray[np.int16]
+    samples: NDArray[np.int16] | NDArray[np.float64]
 
     @staticmethod
     def empty(n_channels: int = 8) -> EmgChunk:

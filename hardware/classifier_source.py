@@ -32,11 +32,11 @@ import statistics
 import threading
 import time
 from collections.abc import Mapping
-from dataclasses import replace
 
 import numpy as np
 
 from core.command import Command, command_for_gesture
+from core.emg_stream import fit_classifier_to_stream
 from core.gestures import (
     DEFAULT_COMMAND_MAP,
     Decision,
@@ -51,6 +51,7 @@ from core.gestures import (
 from core.types import EmgChunk, Gesture, GestureEvent, GestureOrigin
 from hardware.interfaces import EmgSource
 from hardware.sim.emg import MEASURED_MAV_BY_GESTURE, EmgGenerator, typical_effort
+from hardware.stream_info import emg_stream_info
 
 COMMAND_GESTURE: Mapping[str, Gesture] = {
     cmd.value: next(g for g in Gesture if command_for_gesture(g) is cmd) for cmd in Command
@@ -95,6 +96,7 @@ class ClassifierGestureSource:
         self._decoder: GestureDecoder | None = None
         self._last_stamp_s: float | None = None
         self._last_decision: Decision | None = None
+        self._columns: np.ndarray | None = None  # stream columns in the model's order (None: all)
         self._capturing = False
         self._captured: list[EmgChunk] = []
         self._captured_n = 0
@@ -127,12 +129,16 @@ class ClassifierGestureSource:
         with self._lock:
             return self._last_decision
 
-    def _stream_params(self, model: LdaModel) -> FeatureParams:
-        rate = getattr(self.emg, "sample_rate_hz", None)
-        fp = model.feature_params
-        if rate is None:
-            return fp
-        return replace(fp, sample_rate_hz=float(rate))
+    def _stream_params(self, model: LdaModel) -> tuple[FeatureParams, np.ndarray | None]:
+        """The stream's feature settings for `model` and the stream columns to feed it in the
+        model's channel order (None: all, as they come). ValueError, one line, if the stream's
+        rate, units or channels do not fit the model."""
+        stream = emg_stream_info(self.emg, n_channels=self.n_channels)
+        fp, columns = fit_classifier_to_stream(model.feature_params, stream)
+        identity = columns.shape[0] == stream.n_channels and bool(
+            np.all(columns == np.arange(stream.n_channels))
+        )
+        return fp, None if identity else columns
 
     def set_model(
         self,
@@ -146,16 +152,18 @@ class ClassifierGestureSource:
         new_post = post if post is not None else self.post
         cmap = check_command_map(command_map) if command_map is not None else self._command_map
         decoder = None
+        columns = None
         if model is not None:
+            stream_params, columns = self._stream_params(model)
             decoder = GestureDecoder(
                 model,
                 post=new_post,
                 command_map=cmap,
-                stream_params=self._stream_params(model),
-                n_channels=self.n_channels,
+                stream_params=stream_params,
+                n_channels=model.n_channels,
             )
         with self._lock:
-            self._model, self._decoder = model, decoder
+            self._model, self._decoder, self._columns = model, decoder, columns
             self.post, self._command_map = new_post, cmap
             self._last_decision = None
 
@@ -204,10 +212,11 @@ class ClassifierGestureSource:
                     self._captured_n += len(chunk)
             last = self._last_stamp_s
             self._last_stamp_s = float(chunk.stamps_s[-1])
+            columns = self._columns
         if decoder is None:
             return []
         stamps = chunk.stamps_s
-        samples = chunk.samples
+        samples = chunk.samples if columns is None else chunk.samples[:, columns]
         # no window spans a gap: restart at a gap before this chunk and at each one inside it
         restart_first = last is not None and float(stamps[0]) - last > self._gap_s
         inner = np.flatnonzero(np.diff(stamps) > self._gap_s) + 1
@@ -239,8 +248,8 @@ class ClassifierGestureSource:
                 model,
                 post=self.post,
                 command_map=self._command_map,
-                stream_params=self._stream_params(model),
-                n_channels=self.n_channels,
+                stream_params=self._stream_params(model)[0],
+                n_channels=model.n_channels,
             )
             self._decoder = fresh
             return fresh

@@ -228,7 +228,7 @@ def test_set_model_refuses_a_mismatched_stream_and_keeps_the_old_model(
 ) -> None:
     emg = SimEmgSource(seed=0, sample_rate_hz=250.0)
     source = ClassifierGestureSource(emg)
-    with pytest.raises(ValueError, match=r"sample_rate_hz: model 200\.0, stream 250\.0"):
+    with pytest.raises(ValueError, match=r"trained at 200 Hz, .* runs at 250 Hz"):
         source.set_model(model)
     assert source.model is None
     ok = ClassifierGestureSource(ScriptedEmg([(Gesture.REST, 60)]), model=model)
