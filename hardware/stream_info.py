@@ -7,7 +7,11 @@ stream the Myo's 8 channels of int8 counts at their `sample_rate_hz` (200 Hz).
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
 
 from core.emg_stream import MYO_STREAM, EmgStreamInfo
 
@@ -30,3 +34,22 @@ def emg_stream_info(source: object, *, n_channels: int = MYO_STREAM.n_channels) 
         units=MYO_STREAM.units,
         name=str(getattr(source, "name", "")),
     )
+
+
+def load_emg_csv(path: Path) -> NDArray[np.float64]:
+    """A CSV of EMG samples, one row per sample, no header -> (n, n_channels) float64.
+
+    For the emulators (the app's own reader, app.emg_csv, checks the Myo format strictly).
+    ValueError with one line naming the file for anything unreadable.
+    """
+    try:
+        data = np.loadtxt(path, delimiter=",", dtype=np.float64, ndmin=2)
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read: {err.strerror or err}") from None
+    except ValueError as err:
+        raise ValueError(f"{path}: not a CSV of numbers: {str(err).splitlines()[0]}") from None
+    if data.shape[0] == 0:
+        raise ValueError(f"{path}: no samples")
+    if not np.all(np.isfinite(data)):
+        raise ValueError(f"{path}: holds non-finite values")
+    return data
