@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from app.config import Config
+from app.errors import UserError
 from core.command import Command, CommandState, apply_command, command_for_gesture
 from core.costmap import ClosestObstacle, RollingCostmap
 from core.emg import StiffnessEstimator, StiffnessParams
@@ -48,6 +49,7 @@ from core.types import (
     Twist2D,
 )
 from hardware.interfaces import Base, EmgSource, GestureSource, Haptics, ScanSource
+from hardware.stream_info import emg_stream_info
 
 # ---- actions posted by other threads ----------------------------------------------------
 
@@ -222,7 +224,10 @@ class ControlLoop:
         self.scans = scans
         self.base = base
         self._inbox: queue.SimpleQueue[Action] = queue.SimpleQueue()
-        self.stiffness = StiffnessEstimator(config.stiffness)
+        try:  # eqs 1-5 at the EMG stream's rate, in the units the zeta range was calibrated in
+            self.stiffness = StiffnessEstimator(config.stiffness, stream=emg_stream_info(emg))
+        except ValueError as err:
+            raise UserError(f"--emg {emg.name}: {err}") from None
         self.costmap = RollingCostmap(config.costmap)
         self._maps = MapHistory()  # map snapshots: is an obstacle moving (core.escape)
         self.planner = NTBug(config.planner)

@@ -1,5 +1,6 @@
 """The folders' import rules (STYLE.md): core/ imports numpy, scipy and osqp only; hardware/ adds
-pyserial; only app/ imports viser. Read from the source, so a new import cannot slip in."""
+pyserial and pylsl; only app/ imports viser. Read from the source, so a new import cannot slip
+in."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 STDLIB = set(sys.stdlib_module_names)
 ALLOWED = {
     "core": {"numpy", "scipy", "osqp", "core"},
-    "hardware": {"numpy", "scipy", "osqp", "serial", "core", "hardware"},
+    "hardware": {"numpy", "scipy", "osqp", "serial", "pylsl", "core", "hardware"},
 }
 
 
