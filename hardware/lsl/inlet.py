@@ -5,22 +5,33 @@ default is `type='EMG'`), reads its rate, channel count, labels and units from t
 description, and delivers its samples as an `EmgSource` on the loop's clock. A stream with an
 irregular rate, strings, or channels in different units is refused at open() with one line.
 
+Reading: liblsl's own receiver thread fills the inlet's buffer (buffer_s seconds); `read_emg`
+pulls whatever is there, without waiting, in the caller's thread (the loop's tick), into one
+preallocated array. No Python thread wakes per network packet, so the EMG path costs little CPU
+at high rates; a sample is as fresh as the tick that reads it.
+
 Time: every sample carries the outlet's LSL timestamp. It is moved to this machine's LSL clock
 with the inlet's `time_correction()` (the offset liblsl keeps measuring between the two clocks)
 and then to the loop's clock with the offset between `clock()` and `pylsl.local_clock()` taken
-at the same moment. Samples are never re-stamped on arrival, so network jitter does not move
-them, and a gap in the stream is a gap in the stamps.
+at the read. Samples are never re-stamped on arrival, so network jitter does not move them, and
+a gap in the stream is a gap in the stamps.
 
 Lost samples are counted from the timestamps: a step of dt between two samples at nominal rate
 r is round(dt r) - 1 lost samples when dt exceeds 1.5 / r (`stats.lost_samples`, and each such
-gap in `stats.gaps` with its length).
+gap in `stats.gaps` with its length). This also counts samples liblsl dropped because nobody
+read them for buffer_s.
 
-Reconnect: a reader thread owns the inlet. When the outlet goes away (LostError) the source is
-disconnected (`last_sample_s` stops advancing, so the loop sees the EMG stale and stops the
-robot) and it resolves the stream again with back-off (0.2 s doubling to 2 s): by its source_id
-if it has one, else by the original query. A stream that comes back with another rate, channel
-count, labels or units is not taken (noted in `stats.last_error`; the source stays stale). The
-time from the last sample before the loss to the first after it is reported as a gap.
+Reconnect: while the outlet is away no samples arrive, `last_sample_s` stops advancing, and the
+loop sees the EMG stale and stops the robot. A stream with a source_id is recovered by liblsl
+itself (the inlet is opened with recover=True): it finds the restarted outlet by its source_id
+and properties, and the samples buffered before the loss are still delivered (liblsl refuses
+them after a LostError, so a stream without one loses them). A stream without a source_id
+raises LostError on a read: the source is disconnected and a background thread looks for the
+stream again by the original query with back-off (0.2 s doubling to 2 s), skipping the instance
+that was lost; one that comes back with another rate, channel count, labels or units is not
+taken (noted in `stats.last_error`; the source stays stale). Either way the time from the last
+sample before the loss to the first after it is reported as a gap (`Gap.reconnect`) and counted
+in `stats.reconnects`.
 """
 
 from __future__ import annotations
@@ -42,8 +53,7 @@ from core.types import EmgChunk
 from hardware.lsl.streams import LslError, emg_stream_info, lsl_predicate
 from hardware.myo.driver import ReconnectBackoff
 
-_POLL_S = 0.02  # the reader's wait for the first sample of a pull (also bounds close())
-_MAX_CHUNK = 8192
+_MAX_CHUNK = 4096  # samples per pull at most (a backlog takes several pulls)
 _CONNECT_TIMEOUT_S = 3.0  # a resolved stream's description, connection and first clock offset
 _FORGET_AFTER_S = 1.0  # the reconnect resolver's memory of a stream no longer seen
 GAP_FACTOR = 1.5
@@ -69,7 +79,6 @@ class LslStats:
     reconnects: int
     samples: int  # delivered since open()
     lost_samples: int  # from the timestamps, gaps across reconnects included
-    overflowed: int  # dropped because nobody read them for buffer_s
     gaps: tuple[Gap, ...]  # the last GAPS_KEPT
     time_correction_s: float
     last_error: str | None
@@ -81,7 +90,7 @@ class LslEmgSource:
     parameters; open() resolves the stream.
 
     query: `--emg lsl[:QUERY]`'s QUERY; clock: the loop's clock; resolve_timeout_s: how long
-    open() looks for the stream; buffer_s: samples kept for read_emg at most this long.
+    open() looks for the stream; buffer_s: what liblsl keeps for read_emg at most.
     """
 
     def __init__(
@@ -104,17 +113,17 @@ class LslEmgSource:
         self.buffer_s = buffer_s
         self.backoff = backoff if backoff is not None else ReconnectBackoff()
         self._clock = clock
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # guards the inlet hand-over and the stats
+        self._read_lock = threading.Lock()  # one reader at a time
         self._stop = threading.Event()
+        self._lost_event = threading.Event()
         self._thread: threading.Thread | None = None
         self._inlet: pylsl.StreamInlet | None = None
+        self._dest: NDArray[np.generic] | None = None
         self._stream: EmgStreamInfo | None = None
         self._source_id = ""
         self._uid = ""  # the connected stream instance (a restarted outlet has a new one)
         self._tc = 0.0
-        self._chunks: deque[tuple[NDArray[np.float64], NDArray[np.generic]]] = deque()
-        self._buffered = 0
-        self._max_buffered = 1
         self._last_lsl_s: float | None = None  # newest sample, this machine's LSL clock
         self._last_sample_s: float | None = None
         self._reconnected = False
@@ -122,34 +131,36 @@ class LslEmgSource:
         self._reconnects = 0
         self._samples = 0
         self._lost = 0
-        self._overflowed = 0
         self._gaps: deque[Gap] = deque(maxlen=GAPS_KEPT)
         self._last_error: str | None = None
+        self._lost_inlets: list[pylsl.StreamInlet] = []
 
     # --- Device -----------------------------------------------------------------------------
     def open(self) -> None:
-        """Resolve the stream and start reading; LslError (one line) if it is absent or not EMG."""
+        """Resolve the stream and connect; LslError (one line) if it is absent or not EMG."""
         if self._thread is not None:
             return
         inlet, stream, tc = self._connect(self.predicate, self.resolve_timeout_s)
         self._stream = stream
-        self._max_buffered = max(1, round(self.buffer_s * stream.sample_rate_hz))
-        with self._lock:
-            self._inlet, self._tc, self._connected = inlet, tc, True
+        self._use(inlet, tc)
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"{self.name}-reader", daemon=True)
+        self._lost_event.clear()
+        self._thread = threading.Thread(
+            target=self._reconnector, name=f"{self.name}-reconnect", daemon=True
+        )
         self._thread.start()
 
     def close(self) -> None:
         self._stop.set()
+        self._lost_event.set()
         if self._thread is not None:
-            self._thread.join(timeout=2.0)
+            self._thread.join(timeout=3.0)
             self._thread = None
-        inlet, self._inlet = self._inlet, None
+        with self._lock:
+            inlet, self._inlet, self._connected = self._inlet, None, False
         if inlet is not None:
             inlet.close_stream()
-        with self._lock:
-            self._connected = False
+        self._lost_inlets.clear()
 
     def __enter__(self) -> LslEmgSource:
         self.open()
@@ -175,16 +186,31 @@ class LslEmgSource:
     def read_emg(self, now_s: float) -> EmgChunk:
         """Every sample since the previous call: stamps (n,) loop clock, samples (n, C) in the
         stream's units (int16 for an int8 / int16 stream, float64 otherwise)."""
-        with self._lock:
-            chunks = list(self._chunks)
-            self._chunks.clear()
-            self._buffered = 0
         n_ch = self._stream.n_channels if self._stream is not None else 0
-        if not chunks:
+        parts: list[tuple[NDArray[np.float64], NDArray[np.generic]]] = []
+        with self._read_lock:
+            with self._lock:
+                inlet, dest = self._inlet, self._dest
+            if inlet is not None and dest is not None:
+                try:
+                    while True:
+                        data, lsl_stamps = inlet.pull_chunk(
+                            timeout=0.0, max_samples=_MAX_CHUNK, dest_obj=dest, as_numpy=True
+                        )
+                        n = len(lsl_stamps)
+                        if n == 0:
+                            break
+                        parts.append(self._convert(np.asarray(data), np.asarray(lsl_stamps)))
+                        if n < _MAX_CHUNK:
+                            break
+                except (pylsl.util.LostError, pylsl.util.TimeoutError) as err:
+                    self._lose(inlet, err)
+        if not parts:
             return EmgChunk(np.zeros(0), np.zeros((0, n_ch)))
-        samples = chunks[0][1] if len(chunks) == 1 else np.concatenate([c[1] for c in chunks])
-        stamps = chunks[0][0] if len(chunks) == 1 else np.concatenate([c[0] for c in chunks])
-        return EmgChunk(stamps, samples)  # type: ignore[arg-type]
+        if len(parts) == 1:
+            return EmgChunk(parts[0][0], parts[0][1])  # type: ignore[arg-type]
+        stamps = np.concatenate([p[0] for p in parts])
+        return EmgChunk(stamps, np.concatenate([p[1] for p in parts]))
 
     @property
     def stats(self) -> LslStats:
@@ -194,7 +220,6 @@ class LslEmgSource:
                 reconnects=self._reconnects,
                 samples=self._samples,
                 lost_samples=self._lost,
-                overflowed=self._overflowed,
                 gaps=tuple(self._gaps),
                 time_correction_s=self._tc,
                 last_error=self._last_error,
@@ -216,8 +241,11 @@ class LslEmgSource:
 
     def _open_inlet(self, info: pylsl.StreamInfo) -> tuple[pylsl.StreamInlet, EmgStreamInfo, float]:
         timeout_s = _CONNECT_TIMEOUT_S
-        found = [info]
-        inlet = pylsl.StreamInlet(info, max_buflen=max(1, math.ceil(self.buffer_s)), recover=False)
+        # liblsl recovers a stream with a source_id by itself, keeping what it had buffered
+        recover = bool(info.source_id())
+        inlet = pylsl.StreamInlet(
+            info, max_buflen=max(1, math.ceil(self.buffer_s)), recover=recover
+        )
         try:
             full = inlet.info(timeout=timeout_s)
             stream = emg_stream_info(full, name=self.name)
@@ -225,13 +253,18 @@ class LslEmgSource:
             tc = float(inlet.time_correction(timeout=timeout_s))
         except (pylsl.util.TimeoutError, pylsl.util.LostError) as err:
             inlet.close_stream()
-            raise LslError(f"LSL stream {found[0].name()!r}: {err}") from None
+            raise LslError(f"LSL stream {info.name()!r}: {err}") from None
         except LslError:
             inlet.close_stream()
             raise
         self._source_id = full.source_id()
         self._uid = full.uid()
         return inlet, stream, tc
+
+    def _use(self, inlet: pylsl.StreamInlet, tc: float) -> None:
+        dest = np.empty((_MAX_CHUNK, inlet.channel_count), dtype=inlet.np_dtype)
+        with self._lock:
+            self._inlet, self._dest, self._tc, self._connected = inlet, dest, tc, True
 
     def _reconnect_predicate(self) -> str:
         if self._source_id:
@@ -242,11 +275,28 @@ class LslEmgSource:
         with self._lock:
             self._last_error = f"{type(err).__name__}: {err}"
 
-    def _ingest(self, data: NDArray[np.generic], lsl_stamps: NDArray[np.float64]) -> None:
+    def _lose(self, inlet: pylsl.StreamInlet, err: BaseException) -> None:
+        self._note_error(err)
+        with self._lock:
+            if self._inlet is inlet:
+                self._inlet, self._connected = None, False
+        # Destroying a lost inlet can wait for liblsl's receiver to give up on it, which would
+        # hold the loop up: it is kept until close().
+        self._lost_inlets.append(inlet)
+        self._lost_event.set()
+
+    def _convert(
+        self, data: NDArray[np.generic], lsl_stamps: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.generic]]:
+        """One pull -> (loop-clock stamps, samples); counts samples, lost ones and gaps."""
         assert self._stream is not None
+        inlet = self._inlet
+        if inlet is not None:
+            with contextlib.suppress(pylsl.util.TimeoutError):
+                self._tc = float(inlet.time_correction(timeout=0.0))  # cached by liblsl
         n = int(lsl_stamps.shape[0])
         rate = self._stream.sample_rate_hz
-        local = lsl_stamps + self._tc  # this machine's LSL clock
+        local = lsl_stamps.astype(np.float64) + self._tc  # this machine's LSL clock
         offset = self._clock() - pylsl.local_clock()
         stamps = local + offset
         if data.dtype.kind in "iu" and data.dtype.itemsize <= 2:
@@ -255,87 +305,77 @@ class LslEmgSource:
             samples = data.astype(np.float64)
         prev = self._last_lsl_s
         steps = np.diff(local) if prev is None else np.diff(np.concatenate([[prev], local]))
-        first_is_step = prev is not None
         gaps: list[Gap] = []
         lost_total = 0
-        big = np.flatnonzero(steps > GAP_FACTOR / rate)
-        for i in big.tolist():
+        for i in np.flatnonzero(steps > GAP_FACTOR / rate).tolist():
             dt = float(steps[i])
             lost = max(0, round(dt * rate) - 1)
             lost_total += lost
-            j = i - 1 if first_is_step else i  # index in this chunk of the sample before
+            j = i - 1 if prev is not None else i  # index in this pull of the sample before
             before = float(stamps[j]) if j >= 0 else float((prev or 0.0) + offset)
-            reconnect = self._reconnected and first_is_step and i == 0
+            reconnect = self._reconnected and prev is not None and i == 0
             gaps.append(Gap(before, dt, lost, reconnect))
+        if gaps and not any(g.reconnect for g in gaps) and self._instance_changed(inlet):
+            # liblsl recovered the stream (a restarted outlet): the longest gap spans it
+            k = max(range(len(gaps)), key=lambda m: gaps[m].duration_s)
+            g = gaps[k]
+            gaps[k] = Gap(g.after_s, g.duration_s, g.lost_samples, True)
+            with self._lock:
+                self._reconnects += 1
         self._reconnected = False
         self._last_lsl_s = float(local[-1])
         with self._lock:
-            self._chunks.append((stamps, samples))
-            self._buffered += n
             self._samples += n
             self._lost += lost_total
             self._gaps.extend(gaps)
-            while self._buffered > self._max_buffered and len(self._chunks) > 1:
-                dropped = self._chunks.popleft()
-                self._buffered -= dropped[0].shape[0]
-                self._overflowed += dropped[0].shape[0]
             last = float(stamps[-1])
             if self._last_sample_s is None or last > self._last_sample_s:
                 self._last_sample_s = last
+        return stamps, samples
 
-    def _run(self) -> None:
-        inlet = self._inlet
-        attempt = 0
-        resolver: pylsl.ContinuousResolver | None = None
-        lost: list[pylsl.StreamInlet] = []  # lost inlets, released at close (see below)
+    @staticmethod
+    def _instance_changed(inlet: pylsl.StreamInlet | None) -> bool:
+        """True if the inlet reads another instance of the stream since the last call (liblsl
+        recovered it: its clock may have been reset)."""
+        if inlet is None:
+            return False
+        try:
+            return bool(inlet.was_clock_reset())
+        except (pylsl.util.TimeoutError, pylsl.util.LostError):
+            return False
+
+    def _reconnector(self) -> None:
+        """Waits for a loss, then looks for the stream again until it is back (or close())."""
         while not self._stop.is_set():
-            if inlet is None:
-                if self._stop.wait(self.backoff.delay_s(attempt)):
-                    break
-                if resolver is None:
-                    resolver = pylsl.ContinuousResolver(
-                        pred=self._reconnect_predicate(), forget_after=_FORGET_AFTER_S
-                    )
+            self._lost_event.wait()
+            if self._stop.is_set():
+                return
+            resolver = pylsl.ContinuousResolver(
+                pred=self._reconnect_predicate(), forget_after=_FORGET_AFTER_S
+            )
+            attempt = 0
+            while not self._stop.wait(self.backoff.delay_s(attempt)):
+                attempt += 1
                 fresh = [i for i in resolver.results() if i.uid() != self._uid]
                 if not fresh:
-                    attempt += 1
                     continue
                 try:
                     inlet, stream, tc = self._open_inlet(fresh[0])
-                    if stream != self._stream:
-                        inlet.close_stream()
-                        inlet = None
-                        raise LslError(
+                except LslError as err:
+                    self._note_error(err)
+                    continue
+                if stream != self._stream:
+                    inlet.close_stream()
+                    self._note_error(
+                        LslError(
                             f"{self.name}: the stream came back as {stream.describe()}, it was "
                             f"{self._stream.describe() if self._stream else '?'}; not taken"
                         )
-                except LslError as err:
-                    self._note_error(err)
-                    attempt += 1
+                    )
                     continue
-                attempt = 0
-                resolver = None
                 self._reconnected = True
+                self._lost_event.clear()
+                self._use(inlet, tc)
                 with self._lock:
-                    self._inlet, self._tc, self._connected = inlet, tc, True
                     self._reconnects += 1
-                continue
-            try:
-                data, stamps = inlet.pull_chunk(
-                    timeout=_POLL_S, max_samples=_MAX_CHUNK, min_samples=1, as_numpy=True
-                )
-                if len(stamps):
-                    with contextlib.suppress(pylsl.util.TimeoutError):
-                        tc = float(inlet.time_correction(timeout=0.0))  # cached, updated by liblsl
-                        with self._lock:
-                            self._tc = tc
-                    self._ingest(np.asarray(data), np.asarray(stamps, dtype=np.float64))
-            except (pylsl.util.LostError, pylsl.util.TimeoutError) as err:
-                self._note_error(err)
-                with self._lock:
-                    self._inlet, self._connected = None, False
-                # Destroying a lost inlet can wait for liblsl's receiver to give up on it, which
-                # would hold the reconnection up for seconds: it is kept until the thread ends.
-                lost.append(inlet)
-                inlet = None
-        del lost
+                break

@@ -135,8 +135,7 @@ def test_float_stream_in_microvolts_and_dropped_samples_from_the_timestamps() ->
         )
         first = _read_n(src, 400)
         outlet.skip(37)
-        assert _wait(lambda: src.stats.lost_samples > 0)
-        rest = _read_n(src, 400)
+        rest = _read_n(src, 800)
     finally:
         src.close()
         outlet.stop()
@@ -229,7 +228,12 @@ def test_killed_outlet_is_a_gap_of_its_length_and_the_loop_stops_on_stale_emg() 
     )
     loop = ControlLoop(config, emg=src, gestures=[], scans=rig.scans, base=rig.base)
     assert loop.stiffness.params.window_n == 250  # 0.25 s at the stream's 1,000 Hz
-    phases: dict[str, list[tuple[float, bool, float]]] = {"before": [], "down": [], "after": []}
+    phases: dict[str, list[tuple[float, bool, float]]] = {
+        "before": [],
+        "down": [],
+        "back": [],
+        "after": [],
+    }
 
     def tick(phase: str) -> None:
         now = time.monotonic()
@@ -252,7 +256,7 @@ def test_killed_outlet_is_a_gap_of_its_length_and_the_loop_stops_on_stale_emg() 
         outlet.start(wait_for_consumer=True)  # its first sample is the first the source gets
         end = time.monotonic() + 8.0
         while time.monotonic() < end and src.stats.reconnects == 0:
-            tick("down")
+            tick("back")  # the outlet is back; the source finds it again
             time.sleep(0.05)
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
@@ -312,3 +316,43 @@ def test_1000hz_lsl_stream_gives_the_200hz_stiffness() -> None:
     settled = slice(50, None)
     rel = np.abs(z1k[settled] - z200[settled]) / z200[settled]
     assert np.median(rel) < 0.03 and rel.max() < 0.25
+
+
+def test_a_stream_without_source_id_is_found_again_by_its_query() -> None:
+    """No source_id: liblsl cannot recover it, the read raises LostError, and the source's own
+    reconnector finds the restarted outlet by name; the first sample after the gap is the new
+    session's first."""
+    require_private_network()
+    rate = 500.0
+    values = _known(20_000, 4)
+    outlet = LslEmgOutlet(
+        LoopingSamples(values),
+        sample_rate_hz=rate,
+        n_channels=4,
+        integer=True,
+        name="anon",
+        source_id="",
+    )
+    outlet.start(wait_for_consumer=True)
+    src = LslEmgSource("name=anon", backoff=ReconnectBackoff(0.05, 0.2))
+    chunks: list[EmgChunk] = []
+    try:
+        src.open()
+        chunks.append(_read_n(src, 300))
+        outlet.stop()
+        assert _wait(lambda: not (src.read_emg(time.monotonic()) and src.stats.connected))
+        outlet.start(wait_for_consumer=True)
+        assert _wait(lambda: src.stats.reconnects == 1)
+        chunks.append(_read_n(src, 300))
+    finally:
+        src.close()
+        outlet.stop()
+    st = src.stats
+    (gap,) = [g for g in st.gaps if g.reconnect]
+    before = chunks[0].stamps_s
+    after = chunks[1].stamps_s
+    assert gap.duration_s == pytest.approx(after[0] - before[-1], abs=1e-4)  # clock offsets
+    assert gap.lost_samples == round(gap.duration_s * rate) - 1
+    # the new session's first sample (the provider went on where the first session stopped)
+    assert np.array_equal(chunks[1].samples[0], values[outlet.sessions[0].n_pushed])
+    assert "LostError" in (st.last_error or "")
