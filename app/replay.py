@@ -103,7 +103,7 @@ def replay_recording(
 ) -> ReplayResult:
     """Run the recorded inputs through a fresh loop at the recorded tick times."""
     cfg = config if config is not None else recording.config
-    deck = ReplayDeck(recording.inputs)
+    deck = ReplayDeck(recording.inputs, emg_stream=recording.emg_stream)
     deck.open()
     loop = ControlLoop(cfg, **deck.loop_sources())  # type: ignore[arg-type]
     metrics = MetricsAccumulator()

@@ -1,6 +1,7 @@
 """Replay sources: recorded or logged data behind the `hardware.interfaces` protocols.
 
-- `ReplayDeck` holds the raw inputs of every recorded tick (`TickInputs`) and exposes the four
+- `ReplayDeck` holds the raw inputs of every recorded tick (`TickInputs`) and the recorded EMG
+  stream's description (rate, units, labels: the estimator's window), and exposes the four
   devices the loop polls: `load(k)` makes tick k current, then `ControlLoop.tick(t_k)` reads
   exactly what the live loop read at that tick (EMG chunk, gesture events, scan, odometry, and
   the devices' last sample times, which decide staleness). The base is open loop: odometry comes
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from core.emg_stream import MYO_STREAM, EmgStreamInfo
 from core.types import EmgChunk, GestureEvent, Odometry, Pose2D, Scan, Twist2D
 
 
@@ -67,6 +69,10 @@ class _DeckDevice:
 
 
 class ReplayEmgSource(_DeckDevice):
+    def stream_info(self) -> EmgStreamInfo:
+        """The recorded stream (the Myo's unless the deck was given another)."""
+        return self._deck.emg_stream
+
     def read_emg(self, now_s: float) -> EmgChunk:
         return self._current(now_s, "read_emg").emg
 
@@ -120,8 +126,10 @@ class ReplayDeck:
             "replay-lidar",
             "replay-base",
         ),
+        emg_stream: EmgStreamInfo | None = None,
     ) -> None:
         self.ticks = list(ticks)
+        self.emg_stream = emg_stream if emg_stream is not None else MYO_STREAM
         self._k = -1
         self.emg = ReplayEmgSource(self, names[0])
         self.gestures = ReplayGestureSource(self, names[1])

@@ -39,6 +39,7 @@ from app.recording import schemas as S
 from app.scenario import Scenario
 from core.command import Command
 from core.emg import StiffnessParams
+from core.emg_stream import EmgStreamInfo, EmgUnits
 from core.escape import EscapeSide, SideChoice, SideReason
 from core.mpc import SolveStatus
 from core.ntbug import NTBugParams, Pattern
@@ -191,9 +192,37 @@ def encode_emg(chunk: EmgChunk, *, tick: int, t_s: float) -> Message:
 
 
 def decode_emg(d: Mapping[str, Any]) -> EmgChunk:
-    samples = np.asarray(d["samples"], dtype=np.int16)
+    """Integer samples (Myo counts) come back as int16, float samples (an amplifier's volts or
+    microvolts, written with their decimal point) as float64."""
+    raw = np.asarray(d["samples"])
+    samples = raw.astype(np.float64) if raw.dtype.kind == "f" else raw.astype(np.int16)
     n = len(d["stamps_s"])
     return EmgChunk(np.asarray(d["stamps_s"], dtype=np.float64), samples.reshape(n, -1))
+
+
+def emg_stream_to_dict(info: EmgStreamInfo) -> Message:
+    """The EMG stream's description for the session's `devices["emg_stream"]`."""
+    return {
+        "sample_rate_hz": info.sample_rate_hz,
+        "n_channels": info.n_channels,
+        "units": info.units.value,
+        "channel_labels": list(info.channel_labels),
+        "name": info.name,
+    }
+
+
+def emg_stream_from_dict(d: Mapping[str, Any]) -> EmgStreamInfo:
+    """Inverse of emg_stream_to_dict; ValueError for anything malformed."""
+    try:
+        return EmgStreamInfo(
+            sample_rate_hz=float(d["sample_rate_hz"]),
+            n_channels=int(d["n_channels"]),
+            units=EmgUnits(d["units"]),
+            channel_labels=tuple(str(x) for x in d.get("channel_labels", ())),
+            name=str(d.get("name", "")),
+        )
+    except (KeyError, TypeError) as err:
+        raise ValueError(f"emg_stream: {err!r}") from None
 
 
 def encode_gesture_event(ev: GestureEvent) -> Message:

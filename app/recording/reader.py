@@ -31,8 +31,9 @@ from app.config import Config, config_from_dict
 from app.errors import UserError
 from app.loop import Action, TickRecord
 from app.recording import schemas as S
-from app.recording.codec import GridFrame, decode_grid, decode_tick
+from app.recording.codec import GridFrame, decode_grid, decode_tick, emg_stream_from_dict
 from app.recording.writer import part_path
+from core.emg_stream import EmgStreamInfo
 from hardware.replay import TickInputs
 
 
@@ -210,6 +211,17 @@ class Recording:
             if not st.complete:
                 return f"{st.path}: ends without a footer"
         return None
+
+    @property
+    def emg_stream(self) -> EmgStreamInfo | None:
+        """The recorded EMG stream's rate, units and labels (None: a Myo-format session)."""
+        d = (self.session.get("devices") or {}).get("emg_stream")
+        if not isinstance(d, dict):
+            return None
+        try:
+            return emg_stream_from_dict(d)
+        except ValueError as err:
+            raise UserError(f"{self.paths[0]}: session devices.{err}") from None
 
     @property
     def n_ticks(self) -> int:

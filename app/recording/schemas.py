@@ -197,11 +197,13 @@ SESSION_SCHEMA = _schema(
 )
 EMG_SCHEMA = _schema(
     "semg.EmgChunk",
-    "The raw EMG samples the loop read this tick: stamps_s (n,) s, samples (n, 8) raw int8",
+    "The raw EMG samples the loop read this tick: stamps_s (n,) s, samples (n, n_channels) in "
+    "the stream's units (integers: Myo int8 counts; the session's devices.emg_stream gives the "
+    "rate, units and channel labels of other sources)",
     timestamp=_TIME,
     tick=_TICK,
     stamps_s=_arr(_NUM),
-    samples=_arr(_arr(_INT)),
+    samples=_arr(_arr(_NUM)),
 )
 _GESTURE_EVENT = _obj("semg.GestureEvent", stamp_s=_NUM, gesture=_STR, origin=_STR)
 GESTURES_SCHEMA = _schema(
