@@ -16,10 +16,13 @@ from scipy import signal
 from core.emg import (
     StiffnessEstimator,
     StiffnessParams,
+    linear_speed_mps,
     normalised_stiffness,
     stiffness_batch,
 )
 from core.emg_stream import MYO_STREAM, EmgStreamInfo, EmgUnits, parse_units
+from hardware.cyton.codec import counts_to_volts, volts_to_counts
+from hardware.cyton.emulator import myo_counts_as_cyton_volts
 from tests.core import emg_legacy
 from tests.shared_data import DATA_DIR
 
@@ -239,3 +242,56 @@ def test_1000hz_resampled_recording_matches_200hz_after_the_same_calibration() -
     print(f"rho: p99 {np.percentile(d, 99):.4f}, max {d.max():.4f}")
     assert np.percentile(d, 99) < RHO_P99_TOL
     assert d.max() < RHO_MAX_TOL
+
+
+# ---------------------------------------------------------------- counts and volts: one speed range
+
+RHO_UNITS_P99_TOL = 0.15
+RHO_UNITS_MEDIAN_TOL = 0.03
+
+
+@needs_data
+def test_volts_at_250hz_and_counts_at_200hz_span_the_same_speeds_after_calibration() -> None:
+    """The real rest / fist recordings as the Myo gives them (int8 counts, 200 Hz) and as a
+    Cyton would (resampled to 250 Hz, 10 uV a count, quantised to the ADS1299's counts at gain
+    24, in volts). Each stream is calibrated on itself (zeta_min / zeta_max: the rest and fist
+    medians, as "capture rest" / "capture strong grip" do) in its own units; their speeds then
+    agree at the common instants (median within RHO_UNITS_MEDIAN_TOL, 99 % within
+    RHO_UNITS_P99_TOL of the speed range; eq 3 is linear in volts and curved in counts, so the
+    speeds between the two calibration points differ a little)."""
+    parts, is_fist = [], []
+    for trial in (1, 2):
+        for cls in ("rest", "fist"):
+            x = _load(DATA / cls / f"trial{trial}_rep0.csv")
+            parts.append(x)
+            is_fist.append(np.full(x.shape[0], cls == "fist"))
+    counts = np.concatenate(parts)
+    fist = np.concatenate(is_fist)
+    volts = counts_to_volts(
+        volts_to_counts(myo_counts_as_cyton_volts(counts, volts_per_count=10e-6))
+    )
+    assert volts.shape[0] == counts.shape[0] * 5 // 4
+
+    def speeds(samples: np.ndarray, rate: float, units: EmgUnits, labels: np.ndarray) -> np.ndarray:
+        p = StiffnessParams(units=units).for_stream(
+            EmgStreamInfo(sample_rate_hz=rate, n_channels=8, units=units)
+        )
+        z = stiffness_batch(samples, p)
+        cal = replace(
+            p, zeta_min=float(np.median(z[~labels])), zeta_max=float(np.median(z[labels]))
+        )
+        return linear_speed_mps(normalised_stiffness(z, cal), cal)
+
+    v200 = speeds(counts, 200.0, EmgUnits.COUNTS, fist)
+    fist250 = np.repeat(fist, 5)[::4][: volts.shape[0]]
+    v250 = speeds(volts, 250.0, EmgUnits.VOLTS, fist250)
+    # common instants: 200 Hz sample 4k and 250 Hz sample 5k are both at t = k / 50 s
+    a, b = v200[::4], v250[::5]
+    m = min(a.shape[0], b.shape[0])
+    d = np.abs(a[:m] - b[:m])[13:] / (StiffnessParams().v_max_mps - StiffnessParams().v_min_mps)
+    print(
+        f"speed, volts at 250 Hz vs counts at 200 Hz: median {np.median(d):.4f}, "
+        f"p99 {np.percentile(d, 99):.3f} of the range"
+    )
+    assert np.median(d) < RHO_UNITS_MEDIAN_TOL
+    assert np.percentile(d, 99) < RHO_UNITS_P99_TOL

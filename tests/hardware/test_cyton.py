@@ -257,3 +257,73 @@ def test_constructor_touches_nothing() -> None:
     with pytest.raises(ValueError, match="gain"):
         CytonDriver("/dev/x", gain=5)
     assert isinstance(serial.SerialException("x"), Exception)
+
+
+@pytest.mark.skipif(not STREAM_CSV.is_file(), reason=f"real EMG data absent: {STREAM_CSV}")
+def test_loop_refuses_volts_with_a_counts_calibration_and_calibrates_in_volts() -> None:
+    """--emg cyton with the default config ([stiffness] calibrated in counts) is refused in one
+    line; with units = "V" the console's capture rest / capture strong grip set the zeta range
+    in volts from the stream itself."""
+    import dataclasses
+
+    from app.config import Config
+    from app.errors import UserError
+    from app.loop import CalibrateStiffness, ControlLoop
+    from app.scenario import load_scenario
+    from app.simrig import build_sim_rig
+    from core.emg_stream import EmgUnits
+
+    rest = np.loadtxt(
+        STREAM_CSV.parent / "rest" / "trial1_rep0.csv", delimiter=",", dtype=np.int64, ndmin=2
+    )
+    fist = np.loadtxt(
+        STREAM_CSV.parent / "fist" / "trial1_rep0.csv", delimiter=",", dtype=np.int64, ndmin=2
+    )
+    volts = myo_counts_as_cyton_volts(np.concatenate([rest[:400], fist[:400]]))  # 2 s + 2 s
+    emu = CytonEmulator(LoopingVolts(volts))
+    driver = CytonDriver(emu.start(), name="cyton:/dev/pts/x")
+    try:
+        driver.open()
+        config = Config()
+        t0 = time.monotonic()
+        rig = build_sim_rig(
+            load_scenario("open"),
+            seed=0,
+            config=config,
+            autoplay=False,
+            epoch_s=t0,
+            gesture_arm=False,
+        )
+        with pytest.raises(UserError) as err:
+            ControlLoop(config, emg=driver, gestures=[], scans=rig.scans, base=rig.base)
+        msg = str(err.value)
+        assert msg.startswith("--emg cyton:/dev/pts/x: [stiffness] zeta_min / zeta_max are ")
+        assert "calibrated in counts" in msg and 'set units = "V"' in msg and "\n" not in msg
+        stiff = dataclasses.replace(config.stiffness, units=EmgUnits.VOLTS)
+        config = dataclasses.replace(config, stiffness=stiff)
+        loop = ControlLoop(config, emg=driver, gestures=[], scans=rig.scans, base=rig.base)
+        assert loop.stiffness.params.window_n == 62  # 0.25 s at 250 Hz
+        driver.read_emg(time.monotonic())  # start at the beginning of a rest segment
+        events: list[str] = []
+        rho: list[tuple[float, float]] = []
+        start = time.monotonic()
+        for kind, at_s in (("rest", 1.9), ("grip", 3.9)):
+            while time.monotonic() - start < at_s:
+                now = time.monotonic()
+                rig.advance_to(now)
+                rec = loop.tick(now)
+                rho.append((now - start, rec.rho))
+                time.sleep(0.05)
+            loop.post(CalibrateStiffness(kind, window_s=1.2))
+            now = time.monotonic()
+            rig.advance_to(now)
+            events += loop.tick(now).events
+        p = loop.stiffness.params
+    finally:
+        driver.close()
+        emu.stop()
+    assert [e.split(":")[0] for e in events] == ["calibrate rest", "calibrate grip"]
+    # a Myo count of 10 uV: eps of a few hundred microvolts, and zeta ~ eps in volts
+    assert 1e-5 < p.zeta_min < p.zeta_max < 1e-2
+    assert p.zeta_max > 1.5 * p.zeta_min  # the grip well above rest, as in counts
+    assert p.units is EmgUnits.VOLTS
