@@ -1,5 +1,5 @@
 """The console's training flow without a browser (app/console/training.py) and the
-leave-one-group-out cross-validation (core/gestures.py).
+leave-one-group-out cross-validation (core/gestures/evaluation.py).
 
 Oracles: the prompt schedule computed by hand; the samples of each hold selected by their stamps
 (values encode the sample index); the files read back by the CLI's loader; cross-validation on

@@ -1,4 +1,4 @@
-"""core/gestures.py: Hudgins features by hand, LDA against the closed-form posterior, model
+"""core/gestures/: Hudgins features by hand, LDA against the closed-form posterior, model
 files, and the live post-processing (rejection, vote, hold, stop wins)."""
 
 from __future__ import annotations
