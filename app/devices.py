@@ -21,6 +21,9 @@ from typing import Any
 from app.errors import UserError
 from core.kinematics import MecanumGeometry
 from hardware.interfaces import Base, EmgSource, GestureSource, ScanSource
+from hardware.myo.driver import MyoDriver, MyoRole
+from hardware.roboclaw.driver import RoboClawBase
+from hardware.rplidar.driver import MotorControl, RplidarDriver
 
 
 class DeviceRole(enum.Enum):
@@ -252,10 +255,6 @@ def build_devices(
     clock: Callable[[], float],
 ) -> RealDevices:
     """Construct (not open) the real drivers; two Myo roles on one port share one driver."""
-    from hardware.myo.driver import MyoDriver, MyoRole
-    from hardware.roboclaw.driver import RoboClawBase
-    from hardware.rplidar.driver import MotorControl, RplidarDriver
-
     for spec in specs.values():
         if not spec.simulated:
             check_port(spec)

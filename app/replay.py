@@ -1,37 +1,35 @@
-"""`semg replay`: recordings back through the pipeline, and real laser logs through the costmap.
+"""Replays (`semg replay`): recordings back through the pipeline, and real laser logs through the
+costmap.
 
-`semg replay FILE.mcap [--planner P] [--variant V] [--config TOML] [--json]` feeds the recorded
-raw inputs (EMG samples, gesture events, inbox actions, scans, odometry, the devices' sample
-times) to a fresh `ControlLoop` at the recorded tick times and reports the metrics `semg run`
-reports, plus how the replayed decisions compare with the recorded ones. The base is open loop
-(its odometry is the recorded one), which is what makes a replay with the recorded settings
-reproduce every decision exactly; with another planner or variant the decisions are those the
-other planner would have taken on the recorded trajectory (the robot does not move
-differently), so `decisions_identical` is then expected to be false. Recorded planner
-changes (SetPlannerParams from the console) are applied with the chosen planner and variant.
+`replay_recording` (`semg replay FILE.mcap`) feeds the recorded raw inputs (EMG samples,
+gesture events, inbox actions, scans, odometry, the devices' sample times) to a fresh
+`ControlLoop` at the recorded tick times and reports the metrics `semg run` reports, plus how
+the replayed decisions compare with the recorded ones. The base is open loop (its odometry is
+the recorded one), which is what makes a replay with the recorded settings reproduce every
+decision exactly; with another planner or variant the decisions are those the other planner
+would have taken on the recorded trajectory (the robot does not move differently), so
+`decisions_identical` is then expected to be false. Recorded planner changes
+(SetPlannerParams from the console) are applied with the chosen planner and variant.
 
-`semg replay --scans LOG [--format carmen|breezyslam] [--emg CSV] [--json]` runs the rolling
-costmap, the closest-obstacle query and NT-Bug on every scan of a real log, at the logged
-poses, with the robot centre placed at the laser (so the smallest valid range of a scan is the
-true distance to the closest echo). It reports, over the scans whose closest echo lies inside
-the costmap window:
+`analyse_scans` (`semg replay --scans LOG`) runs the rolling costmap, the closest-obstacle
+query and NT-Bug on every scan of a real log, at the logged poses, with the robot centre placed
+at the laser (so the smallest valid range of a scan is the true distance to the closest echo).
+It reports, over the scans whose closest echo lies inside the costmap window:
 - closest_err_m = l(O^m, B) - min valid range (median, p05, p95 of |err|, max |err|): grid
   quantisation (half a cell diagonal at most), plus cells the costmap remembers from earlier
   scans outside this scan's field of view;
 - bearing_err_rad = wrap(theta_obs - (heading + bearing of that beam + pi)) (p95 of |err|);
 - bearing_jitter_rad_p95: p95 of |change of theta_obs| between consecutive scans;
 - l_below_safe_fraction: how often l < l_safe, and NT-Bug's patterns for a forward command
-  along the first logged heading. With --emg, the CSV's samples are played at 200 Hz on the
-  log's clock and the stiffness statistics are added.
+  along the first logged heading. With EMG samples (`--emg CSV`), they are played at 200 Hz on
+  the log's clock and the stiffness statistics are added.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
+import gzip
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from app.config import Config, load_config
+from app.config import Config
 from app.errors import UserError
 from app.loop import Action, ControlLoop, SetPlannerParams, TickRecord
 from app.metrics import MetricsAccumulator
@@ -48,7 +46,7 @@ from core.angles import angle_diff, wrap
 from core.costmap import RollingCostmap
 from core.emg import StiffnessEstimator
 from core.escape import MapView
-from core.ntbug import NTBug, Observation, Pattern, Planner, Variant
+from core.ntbug import NTBug, Observation, Pattern
 from core.types import Pose2D
 from hardware.logs import LogFormatError, LoggedScan, read_breezyslam, read_carmen
 from hardware.replay import ArrayEmgSource, ReplayDeck
@@ -187,8 +185,6 @@ def read_scan_log(path: str | Path, fmt: str = "auto") -> list[LoggedScan]:
 
 
 def _sniff_format(p: Path) -> str:
-    import gzip
-
     with p.open("rb") as raw:
         gz = raw.read(2) == b"\x1f\x8b"
     opener = gzip.open if gz else open
@@ -347,80 +343,3 @@ def analyse_scans(
             }
         )
     return out
-
-
-# ---- CLI ---------------------------------------------------------------------------------------
-
-
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = sub.add_parser(
-        "replay",
-        help="replay a recording through the pipeline, or run the costmap on a real laser log",
-    )
-    p.add_argument("recording", nargs="?", help="a .mcap recording (semg run --record)")
-    p.add_argument("--planner", choices=[m.value for m in Planner], default=None)
-    p.add_argument("--variant", choices=[m.value for m in Variant], default=None)
-    p.add_argument("--config", default=None, help="config TOML (default: the recorded config)")
-    p.add_argument("--scans", default=None, help="a CARMEN (FLASER) or BreezySLAM laser log")
-    p.add_argument(
-        "--format", choices=("auto", "carmen", "breezyslam"), default="auto", help="of --scans"
-    )
-    p.add_argument("--emg", default=None, help="an EMG CSV (8 raw columns, 200 Hz) for --scans")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.set_defaults(func=run)
-
-
-def _with_planner(config: Config, args: argparse.Namespace) -> Config:
-    p = config.planner
-    if args.planner:
-        p = dataclasses.replace(p, planner=Planner(args.planner))
-    if args.variant:
-        p = dataclasses.replace(p, variant=Variant(args.variant))
-    return dataclasses.replace(config, planner=p)
-
-
-def _print(summary: dict[str, Any], as_json: bool) -> None:
-    if as_json:
-        print(json.dumps(summary))
-        return
-    width = max(len(k) for k in summary)
-    for key, value in summary.items():
-        shown = f"{value:.4g}" if isinstance(value, float) else value
-        print(f"{key:<{width}}  {shown}")
-
-
-def run(args: argparse.Namespace) -> int:
-    if args.scans:
-        if args.recording:
-            raise UserError("replay: give either a recording or --scans LOG, not both")
-        config = _with_planner(load_config(args.config), args)
-        scans = read_scan_log(args.scans, args.format)
-        samples = None
-        if args.emg:
-            from app.emg_csv import load_stream_csv
-
-            samples = load_stream_csv(Path(args.emg))
-        print(f"semg replay: {args.scans} ({len(scans)} scans)", file=sys.stderr)
-        summary = {"scans": str(args.scans), **analyse_scans(scans, config=config,
-                                                             emg_samples=samples)}  # fmt: skip
-        if args.emg:
-            summary["emg"] = str(args.emg)
-        _print(summary, args.json)
-        return 0
-    if not args.recording:
-        raise UserError("replay: give a recording FILE.mcap or --scans LOG")
-    if args.emg:
-        raise UserError("replay: --emg goes with --scans (a recording has its own EMG)")
-    recording = Recording.open(args.recording)
-    base = load_config(args.config) if args.config else recording.config
-    config = _with_planner(base, args)
-    if recording.truncated:
-        print(f"semg replay: {recording.truncated}; replaying the complete ticks", file=sys.stderr)
-    print(
-        f"semg replay: {args.recording} ({recording.n_ticks} ticks, "
-        f"{config.planner.planner.value}, {config.planner.variant.value})",
-        file=sys.stderr,
-    )
-    result = replay_recording(recording, config=config, keep_records=False)
-    _print(result.summary, args.json)
-    return 0

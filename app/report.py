@@ -1,19 +1,18 @@
-"""`semg report`: the paper's Fig. 10-12 panels and a metrics summary from recordings.
+"""Reports (`semg report`): the paper's Fig. 10-12 panels and a metrics summary from recordings.
 
-`semg report FILE.mcap --out DIR` writes DIR/a_map.png .. g_vy.png and overview.png
-(`app.figures`) and DIR/summary.md (the run and its metrics table). The map shows the
-scenario's obstacles for simulator recordings, otherwise every cell the recorded costmaps held
-lethal (merged into row runs).
+`write_report` (`semg report FILE.mcap --out DIR`) writes DIR/a_map.png .. g_vy.png and
+overview.png (`app.figures`) and DIR/summary.md (the run and its metrics table). The map shows
+the scenario's obstacles for simulator recordings, otherwise every cell the recorded costmaps
+held lethal (merged into row runs).
 
-`semg report --compare A.mcap B.mcap --out DIR` puts two runs side by side, as the paper does
-for NT-Bug1 and NT-Bug2 (Figs 10 and 11): each run's panels in DIR/<label>/, the pairs of
-panels in DIR/compare_<panel>.png, both paths on one map in DIR/compare_paths.png, and one
-summary.md with a column per run.
+`write_comparison` (`semg report --compare A.mcap B.mcap --out DIR`) puts two runs side by
+side, as the paper does for NT-Bug1 and NT-Bug2 (Figs 10 and 11): each run's panels in
+DIR/<label>/, the pairs of panels in DIR/compare_<panel>.png, both paths on one map in
+DIR/compare_paths.png, and one summary.md with a column per run.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -230,28 +229,3 @@ def write_comparison(paths: Sequence[str | Path], out_dir: str | Path) -> list[P
     summary.write_text(summary_markdown(recordings, labels, title="Comparison"))
     written.append(summary)
     return written
-
-
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = sub.add_parser("report", help="figures (paper Figs 10-12) and a summary of recordings")
-    p.add_argument("recording", nargs="?", help="a .mcap recording")
-    p.add_argument(
-        "--compare", nargs="+", metavar="FILE.mcap", default=None, help="runs to put side by side"
-    )
-    p.add_argument("--out", required=True, help="output folder")
-    p.set_defaults(func=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    if args.compare:
-        paths = [*([args.recording] if args.recording else []), *args.compare]
-        if len(paths) < 2:
-            raise UserError("report --compare: give at least two recordings")
-        written = write_comparison(paths, args.out)
-    elif args.recording:
-        written = write_report(args.recording, args.out)
-    else:
-        raise UserError("report: give a recording FILE.mcap, or --compare A.mcap B.mcap")
-    for path in written:
-        print(path)
-    return 0

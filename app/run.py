@@ -1,4 +1,5 @@
-"""`semg run SCENARIO`: the whole control chain on the built-in simulator, faster than real time.
+"""A scenario on the built-in simulator, faster than real time (`semg run`, the suite, the bench,
+the soak and the console use it).
 
 The simulator advances to each tick's time, then the loop ticks once with simulated time; the
 tick time reported (tick_us_*) is the loop's own work, without the simulator's raycasting.
@@ -6,23 +7,19 @@ tick time reported (tick_us_*) is the loop's own work, without the simulator's r
 
 from __future__ import annotations
 
-import argparse
 import csv
-import json
 import math
-import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from app.config import Config, load_config
+from app.config import Config
 from app.errors import UserError
 from app.loop import ControlLoop, TickRecord
 from app.metrics import MetricsAccumulator
-from app.scenario import Scenario, load_scenario
+from app.scenario import Scenario
 from app.simrig import build_sim_rig
-from app.suite import add_suite_arguments, run_suite
 from core.ntbug import Planner, Variant
 
 CSV_COLUMNS = (
@@ -65,6 +62,17 @@ def csv_row(rec: TickRecord) -> tuple[object, ...]:
         f"{rec.twist_applied.vy_mps:.5f}",
         gesture,
     )
+
+
+def write_tick_csv(path: Path, records: list[TickRecord]) -> None:
+    """One row per tick (CSV_COLUMNS); UserError naming the file when it cannot be written."""
+    try:
+        with path.open("w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(CSV_COLUMNS)
+            writer.writerows(csv_row(r) for r in records)
+    except OSError as err:
+        raise UserError(f"{path}: cannot write CSV: {err.strerror}") from None
 
 
 def scenario_config(
@@ -136,98 +144,3 @@ def simulate(
     }
     summary.update(metrics.summary())
     return RunResult(summary=summary, records=records, polygons=rig.world.polygons_at(0.0))
-
-
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = sub.add_parser(
-        "run",
-        help="run a scenario headless on the built-in simulator",
-        description="Run a scenario headless and faster than real time on the built-in "
-        "simulator. Real devices run in real time and go through `semg console --emg/--gestures "
-        "myo:PORT --lidar rplidar:PORT --base roboclaw:PORT`.",
-    )
-    p.add_argument(
-        "scenario", nargs="?", default=None, help="a built-in scenario name or a TOML file"
-    )
-    p.add_argument("--planner", choices=[m.value for m in Planner], default=None)
-    p.add_argument("--variant", choices=[m.value for m in Variant], default=None)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--config", default=None, help="config TOML file")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--csv", default=None, help="write one row per tick to this CSV file")
-    p.add_argument("--figures", default=None, help="write the paper's figure panels here")
-    p.add_argument(
-        "--record",
-        default=None,
-        metavar="FILE.mcap",
-        help="record every raw input and decision to this MCAP file (semg replay / report)",
-    )
-    add_suite_arguments(p)
-    p.set_defaults(func=run)
-
-
-def _print_summary(s: dict[str, Any]) -> None:
-    width = max(len(k) for k in s)
-    for key, value in s.items():
-        shown = f"{value:.4g}" if isinstance(value, float) else value
-        print(f"{key:<{width}}  {shown}")
-
-
-def run(args: argparse.Namespace) -> int:
-    if args.suite is not None:
-        if args.scenario is not None:
-            args.suite = [args.scenario, *args.suite]
-        if args.record or args.csv or args.figures:
-            raise UserError("run --suite: --record, --csv and --figures are per run; use --out")
-        return run_suite(args)
-    if args.scenario is None:
-        raise UserError("run: expected a scenario name or file (or --suite)")
-    if args.out or args.record_runs:
-        raise UserError("run: --out and --record-runs go with --suite")
-    scenario = load_scenario(args.scenario)
-    config = scenario_config(
-        load_config(args.config),
-        scenario,
-        planner=Planner(args.planner) if args.planner else None,
-        variant=Variant(args.variant) if args.variant else None,
-    )
-    print(
-        f"semg run: {scenario.name} ({config.planner.planner.value}, "
-        f"{config.planner.variant.value}, seed {args.seed})",
-        file=sys.stderr,
-    )
-    recorder = None
-    if args.record:
-        from app.recording.writer import McapRecorder
-
-        recorder = McapRecorder(Path(args.record))
-    result = simulate(
-        scenario,
-        config=config,
-        seed=args.seed,
-        keep_records=bool(args.csv or args.figures),
-        recorder=recorder,
-    )
-    if args.csv:
-        path = Path(args.csv)
-        try:
-            with path.open("w", newline="") as fh:
-                writer = csv.writer(fh)
-                writer.writerow(CSV_COLUMNS)
-                writer.writerows(csv_row(r) for r in result.records)
-        except OSError as err:
-            raise UserError(f"{path}: cannot write CSV: {err.strerror}") from None
-    if args.figures:
-        from app.figures import Series, write_figures
-
-        write_figures(
-            Path(args.figures),
-            Series.from_records(result.records),
-            polygons=result.polygons,
-            title=f"{scenario.name} - {config.planner.planner.value}",
-        )
-    if args.json:
-        print(json.dumps(result.summary))
-    else:
-        _print_summary(result.summary)
-    return 0

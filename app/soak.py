@@ -1,4 +1,5 @@
-"""`semg soak`: the demo console's backend at full speed under random use, with clients attached.
+"""The soak (`semg soak`): the demo console's backend at full speed under random use, with clients
+attached.
 
 The demo console's pieces (simulated rig, control loop, `LoopRunner`, the viser page with its UI
 thread) run as in `semg console --demo`, except that the loop is stepped on simulated time as
@@ -17,28 +18,24 @@ the first and the last window (5 minutes simulated, or a quarter of a shorter ru
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import functools
-import json
 import logging
 import math
 import random
-import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import viser
 
-from app.config import Config, load_config
+from app.config import Config
 from app.console.actions import ConsoleActions
 from app.console.app import ConsoleOptions, build_backend
 from app.console.lease import ControlLease
 from app.console.page import ConsolePage, PageParams
 from app.console.ws_client import HeadlessClient, stop_clients
-from app.errors import UserError
 from app.loop import EStopAction, GestureAction, ResetEStopAction
 from app.run import scenario_config
 from app.scenario import load_scenario
@@ -121,8 +118,6 @@ class _FrameCounter(logging.Handler):
 
 
 def run_soak(config: Config, params: SoakParams, *, progress: bool = False) -> SoakResult:
-    import viser
-
     rng = random.Random(params.seed)
     scenario = load_scenario(params.scenario)
     cfg = scenario_config(config, scenario, planner=None, variant=None)
@@ -277,46 +272,3 @@ def _random_box(rng: random.Random, pose: Any, t_s: float) -> Obstacle | None:
         return None  # keep the room's walls clear
     poly = np.array([[cx - h, cy - h], [cx + h, cy - h], [cx + h, cy + h], [cx - h, cy + h]])
     return Obstacle(polygon_m=poly, appear_s=t_s)
-
-
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = sub.add_parser("soak", help="the demo console at full speed under random use")
-    p.add_argument("--minutes-sim", type=float, default=30.0, help="simulated minutes (30)")
-    p.add_argument("--wall-minutes", type=float, default=None, help="stop after this wall time")
-    p.add_argument("--clients", type=int, default=2, help="headless page clients (2)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (0)")
-    p.add_argument("--config", default=None, metavar="FILE", help="config TOML file")
-    p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.set_defaults(func=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    try:
-        params = SoakParams(
-            minutes_sim=args.minutes_sim,
-            wall_minutes=args.wall_minutes,
-            clients=args.clients,
-            seed=args.seed,
-        )
-    except ValueError as err:
-        raise UserError(f"soak: {err}") from None
-    config = load_config(args.config)
-    with contextlib.redirect_stdout(sys.stderr):  # viser's banner: stdout is the report
-        result = run_soak(config, params, progress=not args.json)
-    if args.json:
-        print(json.dumps({**asdict(result), "ok": result.ok}, indent=2))
-    else:
-        r = result
-        print(
-            f"soak: {r.simulated_s / 60:.1f} min simulated in {r.wall_s / 60:.1f} min wall "
-            f"({r.realtime_factor:.1f}x), {r.ticks} ticks, {r.clients} clients "
-            f"({r.client_messages} messages), {r.operator_actions} actions, "
-            f"{r.boxes_placed} boxes, {r.estops} e-stops\n"
-            f"path {r.path_m:.0f} m, collisions {r.collisions} "
-            f"(min clearance {r.min_clearance_m:.3f} m), "
-            f"exceptions {r.exceptions}, memory {r.rss_start_mb:.1f} -> {r.rss_end_mb:.1f} MB "
-            f"({r.rss_growth_mb:+.1f}), tick p99 first {r.window_s:.0f} s "
-            f"{r.tick_p99_first_ms:.2f} ms, last {r.tick_p99_last_ms:.2f} ms "
-            f"(median {r.tick_p50_ms:.2f} ms): {'OK' if r.ok else 'FAILED'}"
-        )
-    return 0 if result.ok else 1

@@ -1,8 +1,8 @@
-"""`semg run --suite [SCENARIO...] --out DIR`: the project's reproduction of the paper's Sec. V.
+"""The suite (`semg run --suite`): the project's reproduction of the paper's Sec. V.
 
-Every scenario (default: all built-in ones) runs with both planners (NT-Bug1, NT-Bug2) and both
-variants (literal, robust) on the simulator, same seed (`--planner` / `--variant` restrict the
-set). Written to DIR:
+Every scenario runs with both planners (NT-Bug1, NT-Bug2) and both variants (literal, robust)
+on the simulator, same seed (`selected_combinations` restricts the set). Written to the output
+folder:
 
 - `suite.md`: one comparison table (a row per run) and, per scenario, links to the figures;
 - `suite.csv`: the same rows with every metric of `semg run --json`;
@@ -12,31 +12,29 @@ set). Written to DIR:
   made, when restricted);
 - with `--record-runs`, `<scenario>/<planner>-<variant>.mcap` (replayable recordings).
 
-A progress bar goes to stderr (a line per run when stderr is not a terminal).
-
-`app.run` owns the `run` subcommand: it calls `add_suite_arguments(parser)` when it builds its
-parser and `run_suite(args)` when `args.suite is not None`.
+`Progress` is the progress bar (on stderr by default; a line per run when the stream is not a
+terminal).
 """
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures
 import csv
 import multiprocessing
 import os
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from app.config import Config, load_config
-from app.errors import UserError
+from app.config import Config
 from app.figures import Series, write_figures
 from app.recording.writer import McapRecorder
 from app.report import paths_overlay, side_by_side, table_cell
-from app.scenario import Scenario, builtin_scenarios, load_scenario, to_world
+from app.run import scenario_config, simulate
+from app.scenario import Scenario, to_world
 from core.ntbug import Planner, Variant
 
 COMBINATIONS: tuple[tuple[Planner, Variant], ...] = tuple(
@@ -72,30 +70,6 @@ TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("safety_stop_ticks", "safety stop ticks"),
 )
 """(metric key, column title) of the markdown table, in order."""
-
-
-def add_suite_arguments(parser: argparse.ArgumentParser) -> None:
-    """The suite's options on `semg run`'s parser."""
-    parser.add_argument(
-        "--suite",
-        nargs="*",
-        metavar="SCENARIO",
-        default=None,
-        help="run these scenarios (default: every built-in one) with both planners and both "
-        "variants; needs --out",
-    )
-    parser.add_argument("--out", default=None, help="with --suite: the output folder")
-    parser.add_argument(
-        "--jobs",
-        type=int,
-        default=None,
-        help="with --suite: runs in parallel (default: the number of cores, at most 8)",
-    )
-    parser.add_argument(
-        "--record-runs",
-        action="store_true",
-        help="with --suite: also record every run (OUT/<scenario>/<planner>-<variant>.mcap)",
-    )
 
 
 class Progress:
@@ -200,8 +174,6 @@ def run_one(
     out_dir: Path,
     record: bool,
 ) -> tuple[SuiteRun, Series]:
-    from app.run import scenario_config, simulate  # app.run imports this module
-
     config = scenario_config(base, scenario, planner=planner, variant=variant)
     run_dir = out_dir / scenario.name / _run_dir(planner, variant)
     recording = out_dir / scenario.name / f"{_run_dir(planner, variant)}.mcap" if record else None
@@ -220,12 +192,9 @@ def run_one(
     return run, series
 
 
-def _jobs(requested: int | None) -> int:
-    if requested is None:
-        return max(1, min(os.cpu_count() or 1, 8))
-    if requested < 1:
-        raise UserError(f"run --suite: --jobs expects 1 or more, got {requested}")
-    return requested
+def default_jobs() -> int:
+    """Worker processes when none are asked for: the number of cores, at most 8."""
+    return max(1, min(os.cpu_count() or 1, 8))
 
 
 def _job(
@@ -278,26 +247,24 @@ def _run_all(
     return done
 
 
-def run_suite(args: argparse.Namespace) -> int:
-    """`semg run --suite`: see the module docstring. Returns the exit code."""
-    if not args.out:
-        raise UserError("run --suite: give the output folder with --out DIR")
-    names = list(args.suite) if args.suite else builtin_scenarios()
-    scenarios = [load_scenario(n) for n in names]
-    base = load_config(getattr(args, "config", None))
-    seed = int(getattr(args, "seed", 0) or 0)
-    record = bool(getattr(args, "record_runs", False))
-    out_dir = Path(args.out)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UserError(f"{out_dir}: cannot create the output folder: {err.strerror}") from None
-    combos = selected_combinations(getattr(args, "planner", None), getattr(args, "variant", None))
-    jobs = _jobs(getattr(args, "jobs", None))
-    progress = Progress(len(scenarios) * len(combos))
+def run_suite(
+    scenarios: Sequence[Scenario],
+    combos: Sequence[tuple[Planner, Variant]],
+    *,
+    base: Config,
+    seed: int,
+    out_dir: Path,
+    record: bool,
+    jobs: int,
+    progress: Progress | None = None,
+) -> list[SuiteRun]:
+    """Every run, the comparison figures, suite.md and suite.csv in out_dir (see the module
+    docstring); `jobs` worker processes. Returns the runs in table order."""
+    if progress is None:
+        progress = Progress(len(scenarios) * len(combos))
     done = _run_all(
-        scenarios,
-        combos,
+        list(scenarios),
+        list(combos),
         base=base,
         seed=seed,
         out_dir=out_dir,
@@ -330,6 +297,4 @@ def run_suite(args: argparse.Namespace) -> int:
         )
     (out_dir / "suite.md").write_text(suite_markdown(runs, out_dir, seed=seed))
     write_suite_csv(runs, out_dir / "suite.csv")
-    print(out_dir / "suite.md")
-    print(out_dir / "suite.csv")
-    return 0
+    return runs

@@ -382,50 +382,17 @@ def _constraint_mask(params: MpcParams) -> NDArray[np.bool_]:
     return np.vstack([np.eye(n, dtype=bool), cum_mask, theta_mask])
 
 
-class _QpCalls:
-    """The per-tick OSQP calls, through the public wrapper or straight to its extension object.
-
-    osqp 1.x's `OSQP.update` / `OSQP.solve` keep derivative caches and copy ~20 info fields into
-    a namespace on every call: about 25 us per tick on the project's machine, against ~12 us
-    for the C solve itself. With `direct=True` (and when the wrapper exposes its extension
-    solver as `_solver`, as osqp 1.x does) the same C entry points the wrapper uses are called
-    directly; otherwise the public API is used. Both give bit-identical iterates.
-    """
-
-    def __init__(self, solver: osqp.OSQP, *, direct: bool) -> None:
-        self.wrapper = solver
-        ext = getattr(solver, "_solver", None) if direct else None
-        self._ext = ext if ext is not None and hasattr(ext, "update_data_vec") else None
-
-    @property
-    def direct(self) -> bool:
-        return self._ext is not None
-
-    def update_vectors(
-        self, q: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64]
-    ) -> None:
-        if self._ext is not None:
-            self._ext.update_data_vec(q=q, l=lo, u=hi)
-        else:
-            self.wrapper.update(q=q, l=lo, u=hi)
-
-    def update_matrices(self, px: NDArray[np.float64], ax: NDArray[np.float64]) -> None:
-        if self._ext is not None:
-            self._ext.update_data_mat(P_x=px, P_i=None, A_x=ax, A_i=None)
-        else:
-            self.wrapper.update(Px=px, Ax=ax)
-
-    def cold_start(self, n: int, m: int) -> None:
-        self.wrapper.warm_start(x=np.zeros(n), y=np.zeros(m))
-
-    def solve(self) -> tuple[int, int, NDArray[np.float64]]:
-        """Run OSQP; (status_val, iterations, x (n,) copy)."""
-        if self._ext is not None:
-            self._ext.solve()
-            info = self._ext.info
-            return int(info.status_val), int(info.iter), np.array(self._ext.solution.x)
-        result = self.wrapper.solve(raise_error=False)
-        return int(result.info.status_val), int(result.info.iter), np.array(result.x)
+def osqp_settings(params: MpcParams) -> dict[str, float | int | bool]:
+    """The OSQP settings of the tracker's problem (setup keyword arguments)."""
+    return {
+        "eps_abs": params.eps_abs,
+        "eps_rel": params.eps_rel,
+        "max_iter": params.max_iter,
+        "check_termination": params.check_termination,
+        "warm_starting": True,
+        "polishing": False,
+        "verbose": False,
+    }
 
 
 class MpcTracker:
@@ -433,32 +400,16 @@ class MpcTracker:
 
     On a failed tick (status not ok, or a non-finite input or output) the returned twist is the
     previously returned twist times `failure_decay`, `failures` increments, and the next solve
-    starts cold. `inject_failures(n)` makes the next n ticks genuinely infeasible (conflicting
-    bounds handed to OSQP) so the fault path can be exercised end to end.
-
-    rebuild_each_solve=True sets up a fresh OSQP problem on every tick (the benchmark's
-    baseline). direct_calls=False routes the per-tick calls through the public OSQP.update /
-    OSQP.solve instead of the extension object (see `_QpCalls`); results are identical.
+    starts cold. `inject_failures(n)` is the fault-injection seam: it makes the next n ticks
+    genuinely infeasible (conflicting bounds handed to OSQP) so that the fault path can be
+    exercised end to end.
     """
 
-    def __init__(
-        self, params: MpcParams, *, rebuild_each_solve: bool = False, direct_calls: bool = True
-    ) -> None:
+    def __init__(self, params: MpcParams) -> None:
         self._params = params
-        self._rebuild = rebuild_each_solve
-        self._direct = direct_calls
         phi, psi = params.horizon, params.control_horizon
         self._n = n = psi * N_INPUT
         self._m = m = 2 * n + phi * N_STATE
-        self._settings: dict[str, float | int | bool] = {
-            "eps_abs": params.eps_abs,
-            "eps_rel": params.eps_rel,
-            "max_iter": params.max_iter,
-            "check_termination": params.check_termination,
-            "warm_starting": True,
-            "polishing": False,
-            "verbose": False,
-        }
 
         # Fixed sparsity patterns and gather indices, built once.
         self._builder = CondensedBuilder(params)
@@ -489,9 +440,11 @@ class MpcTracker:
         self._ax = np.empty(self._a_rows.shape[0])
         self._load_model(self._model)
         self._fill_bounds(np.zeros(phi * N_STATE), np.zeros(N_INPUT))
-        self._qp: _QpCalls | None = None
-        if not rebuild_each_solve:
-            self._qp = self._setup_solver(np.zeros(n), self._lower, self._upper)
+        self._solver = osqp.OSQP()
+        p_mat, a_mat = self.qp_matrices()
+        self._solver.setup(
+            p_mat, np.zeros(n), a_mat, self._lower, self._upper, **osqp_settings(params)
+        )
 
         self._u_prev = np.zeros(N_INPUT)
         self._twist_prev = Twist2D.zero()
@@ -505,11 +458,6 @@ class MpcTracker:
     @property
     def params(self) -> MpcParams:
         return self._params
-
-    @property
-    def direct_calls(self) -> bool:
-        """True when the per-tick calls bypass the OSQP wrapper (see `_QpCalls`)."""
-        return self._qp is not None and self._qp.direct
 
     @property
     def failures(self) -> int:
@@ -544,7 +492,7 @@ class MpcTracker:
         self._cold_start = True
 
     def inject_failures(self, n_ticks: int) -> None:
-        """Make the next n_ticks solves infeasible (for fault tests and the console's demo)."""
+        """Fault injection: make the next n_ticks solves infeasible (tests of the fault path)."""
         if n_ticks < 0:
             raise ValueError(f"n_ticks={n_ticks!r}: must be >= 0")
         self._injected = n_ticks
@@ -589,17 +537,16 @@ class MpcTracker:
             lo[:n] = pin
             hi[:n] = pin
 
-        if self._rebuild or self._qp is None:
-            qp = self._setup_solver(q, lo, hi)
-        else:
-            qp = self._qp
-            if model_changed:
-                qp.update_matrices(self._px, self._ax)
-            qp.update_vectors(q, lo, hi)
-            if self._cold_start:
-                qp.cold_start(n, self._m)
-                self._cold_start = False
-        status_val, iterations, x = qp.solve()
+        solver = self._solver
+        if model_changed:
+            solver.update(Px=self._px, Ax=self._ax)
+        solver.update(q=q, l=lo, u=hi)
+        if self._cold_start:
+            solver.warm_start(x=np.zeros(n), y=np.zeros(self._m))
+            self._cold_start = False
+        result = solver.solve(raise_error=False)
+        status_val, iterations = int(result.info.status_val), int(result.info.iter)
+        x = np.array(result.x)
         if injected:
             lo[:n] = -p.du_max
             hi[:n] = p.du_max
@@ -646,14 +593,6 @@ class MpcTracker:
         self._a_dense[2 * self._n :] = model.theta
         self._px[:] = model.hessian[self._p_rows, self._p_cols]
         self._ax[:] = self._a_dense[self._a_rows, self._a_cols]
-
-    def _setup_solver(
-        self, q: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64]
-    ) -> _QpCalls:
-        p_mat, a_mat = self.qp_matrices()
-        solver = osqp.OSQP()
-        solver.setup(p_mat, q, a_mat, lo, hi, **self._settings)
-        return _QpCalls(solver, direct=self._direct)
 
     def _fail(
         self, status: SolveStatus, iterations: int, ref: Twist2D, theta_e_rad: float, t0: float

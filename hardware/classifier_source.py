@@ -28,9 +28,7 @@ from __future__ import annotations
 
 import itertools
 import math
-import statistics
 import threading
-import time
 from collections.abc import Mapping
 from dataclasses import replace
 
@@ -45,12 +43,9 @@ from core.gestures import (
     LdaModel,
     PostParams,
     check_command_map,
-    features,
-    windows,
 )
 from core.types import EmgChunk, Gesture, GestureEvent, GestureOrigin
 from hardware.interfaces import EmgSource
-from hardware.sim.emg import MEASURED_MAV_BY_GESTURE, EmgGenerator, typical_effort
 
 COMMAND_GESTURE: Mapping[str, Gesture] = {
     cmd.value: next(g for g in Gesture if command_for_gesture(g) is cmd) for cmd in Command
@@ -244,74 +239,3 @@ class ClassifierGestureSource:
             )
             self._decoder = fresh
             return fresh
-
-
-# ---------------------------------------------------------------- benchmark
-
-
-class _ReplayEmg:
-    """An EmgSource handing out a prepared stream one increment per read (benchmark)."""
-
-    def __init__(self, samples: np.ndarray, chunk: int, rate_hz: float) -> None:
-        self.name = "bench-emg"
-        self.sample_rate_hz = rate_hz
-        self._samples = samples
-        self._chunk = chunk
-        self._i = 0
-        self._last: float | None = None
-
-    def open(self) -> None: ...
-
-    def close(self) -> None: ...
-
-    def last_sample_s(self) -> float | None:
-        return self._last
-
-    def read_emg(self, now_s: float) -> EmgChunk:
-        n = self._samples.shape[0]
-        lo = self._i % (n - self._chunk)
-        block = self._samples[lo : lo + self._chunk]
-        k = np.arange(self._i, self._i + self._chunk)
-        self._i += self._chunk
-        stamps = k / self.sample_rate_hz
-        self._last = float(stamps[-1])
-        return EmgChunk(stamps, block)
-
-
-def bench_model(seed: int = 0) -> tuple[LdaModel, np.ndarray]:
-    """A 5-class model trained on the simulated arm, and a mixed test stream (n, 8) int16."""
-    fp = FeatureParams()
-    gen = EmgGenerator(seed)
-    classes = [g for g in MEASURED_MAV_BY_GESTURE]
-    xs, ys, stream = [], [], []
-    for i, g in enumerate(classes):
-        rec = gen.generate(1200, effort=typical_effort(g), gesture=g)
-        f = features(windows(rec, fp), fp)
-        xs.append(f)
-        ys.append(np.full(f.shape[0], i))
-        stream.append(rec[:400])
-    model = LdaModel.fit(
-        np.concatenate(xs),
-        np.concatenate(ys),
-        class_names=[g.value for g in classes],
-        feature_params=fp,
-    )
-    return model, np.concatenate(stream)
-
-
-def classify_step_us(quick: bool) -> float:
-    """Median wall time (microseconds) of one live classification step: one read_gestures that
-    reads one increment of EMG (10 samples at 200 Hz, one loop tick) and classifies the window
-    it completes, through vote and hold. Printed by `semg bench`, never asserted."""
-    model, stream = bench_model()
-    inc = model.feature_params.increment_samples
-    source = ClassifierGestureSource(_ReplayEmg(stream, inc, 200.0), model=model)
-    for k in range(model.feature_params.window_samples // inc):  # fill the first window
-        source.read_gestures(k * 0.05)
-    steps = 200 if quick else 2000
-    times = []
-    for k in range(steps):
-        t0 = time.perf_counter()
-        source.read_gestures(k * 0.05)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e6

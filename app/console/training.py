@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 
 from app.console.actions import ConsoleActions
 from app.console.runner import LoopRunner
-from app.gestures_cli import write_json_atomic
+from app.gesture_models import write_json_atomic
 from app.loop import GestureSourceMode, SetGestureSource
 from core.gestures import (
     CrossValidation,

@@ -11,12 +11,15 @@ from __future__ import annotations
 import threading
 from collections.abc import Sequence
 
+import msgspec
+import viser
+from viser._messages import ViewerCameraMessage
+from websockets.sync.client import connect
+from websockets.typing import Subprotocol
+
 
 def camera_hello() -> bytes:
     """The first message a viser page sends (its camera)."""
-    import msgspec
-    from viser._messages import ViewerCameraMessage
-
     msg = ViewerCameraMessage(
         wxyz=(1.0, 0.0, 0.0, 0.0),
         position=(0.0, 0.0, 10.0),
@@ -43,10 +46,6 @@ class HeadlessClient(threading.Thread):
         self._halt = threading.Event()
 
     def run(self) -> None:
-        import viser
-        from websockets.sync.client import connect
-        from websockets.typing import Subprotocol
-
         try:
             with connect(
                 self.url, subprotocols=[Subprotocol(f"viser-v{viser.__version__}")], max_size=None

@@ -33,6 +33,7 @@ from app.loop import Action, TickRecord
 from app.recording import schemas as S
 from app.recording.codec import GridFrame, decode_grid, decode_tick
 from app.recording.writer import part_path
+from app.scenario import Scenario, scenario_from_dict, to_world
 from hardware.replay import TickInputs
 
 
@@ -233,13 +234,11 @@ class Recording:
     def actions(self) -> list[tuple[Action, ...]]:
         return [r.actions for r in self.records]
 
-    def scenario(self) -> Any:
-        """The recorded scenario (an `app.scenario.Scenario`), or None for non-simulator runs."""
+    def scenario(self) -> Scenario | None:
+        """The recorded scenario, or None for non-simulator runs."""
         data = self.session.get("scenario")
         if not data or "duration_s" not in data:
             return None
-        from app.scenario import scenario_from_dict
-
         return scenario_from_dict(data, f"{self.paths[0]}: session scenario")
 
     def obstacles_at(self, t_s: float) -> list[NDArray[np.float64]]:
@@ -247,8 +246,6 @@ class Recording:
         scenario = self.scenario()
         if scenario is None:
             return []
-        from app.scenario import to_world
-
         return to_world(scenario).polygons_at(t_s)
 
     # -- seeking ----------------------------------------------------------------------------------

@@ -34,6 +34,7 @@ from core.types import Gesture
 from hardware.myo import bgapi, myohw
 from hardware.myo.bgapi import Command, Event, Packet
 from hardware.ptyutil import PtyPair, open_pty_pair
+from hardware.sim.emg import EmgGenerator
 
 EmgProvider = Callable[[int], NDArray[np.integer]]
 """n -> (n, 8) raw samples in -128..127."""
@@ -675,8 +676,6 @@ class MyoEmulator:
 
 def _generator_provider(*, seed: int, effort: float, gesture: Callable[[], Gesture]) -> EmgProvider:
     """The simulated twin's EMG (hardware.sim.emg), following the pose being reported."""
-    from hardware.sim.emg import EmgGenerator  # only the generator mode needs scipy's filters
-
     generator = EmgGenerator(seed=seed)
 
     def provider(n: int) -> NDArray[np.integer]:

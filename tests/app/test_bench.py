@@ -19,15 +19,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.bench import (
-    BEAMS,
-    CLIENT_COUNTS,
-    HORIZONS,
-    RESOLUTIONS_M,
-    WINDOWS_M,
-    _CvxpyMpc,
-    _linear_fit,
-)
+from app.bench.console import CLIENT_COUNTS
+from app.bench.emg import classify_step_us
+from app.bench.mpc import CvxpyMpc, FreshOsqpMpc, _mpc_problems
+from app.bench.scaling import HORIZONS, RESOLUTIONS_M, WINDOWS_M
+from app.bench.stages import BEAMS
+from app.bench.stats import linear_fit
 from app.cli import main
 from core.mpc import CondensedBuilder, MpcParams, MpcTracker
 from core.types import Twist2D
@@ -155,7 +152,7 @@ def test_quick_report_console_and_simulator_sections() -> None:
 
 
 def test_linear_fit_recovers_a_line() -> None:
-    fit = _linear_fit([360, 1000, 2000, 4000], [10.0 + 0.02 * b for b in (360, 1000, 2000, 4000)])
+    fit = linear_fit([360, 1000, 2000, 4000], [10.0 + 0.02 * b for b in (360, 1000, 2000, 4000)])
     assert fit["intercept_us"] == pytest.approx(10.0)
     assert fit["per_unit_us"] == pytest.approx(0.02)
     assert fit["r2"] == pytest.approx(1.0)
@@ -173,11 +170,33 @@ def test_cvxpy_formulation_is_the_projects_qp_with_active_constraints() -> None:
     assert np.max(np.abs(res.u)) == pytest.approx(params.u_max, abs=1e-5)  # the bound is active
     model = CondensedBuilder(params).build(ref)
     u_prev = np.zeros(3)
-    cvx = _CvxpyMpc(params)
+    cvx = CvxpyMpc(params)
     du = cvx.solve(
         theta=model.theta, free=model.free_response(error_state=err, u_prev=u_prev), u_prev=u_prev
     )
     np.testing.assert_allclose(du, res.du_sequence.reshape(-1), atol=1e-5)
+
+
+def test_fresh_osqp_problem_is_the_trackers_qp() -> None:
+    # The same problems (the tracker's u(k-1) handed over): a cold, freshly set-up OSQP solve
+    # and the tracker's warm-started one agree to the solver tolerance, with and without
+    # active bounds (a large error makes |u| <= u_max bind).
+    params = MpcParams()
+    tracker = MpcTracker(params)
+    fresh = FreshOsqpMpc(params)
+    problems = [*_mpc_problems(30, seed=3), (np.array([0.8, -0.6, 0.0]), Twist2D(0.1, 0.05, 0.0))]
+    for err, ref in problems:
+        u_prev = tracker.u_prev
+        res = tracker.solve(error_state=err, ref_twist_body=ref, theta_e_rad=0.0)
+        du = fresh.solve(error_state=err, ref_twist_body=ref, u_prev=u_prev)
+        np.testing.assert_allclose(du, res.du_sequence.reshape(-1), atol=1e-6)
+    assert np.max(np.abs(res.u)) == pytest.approx(params.u_max, abs=1e-5)  # the bound is active
+
+
+def test_classify_step_benchmark_prints_a_positive_median() -> None:
+    us = classify_step_us(True)
+    print(f"one live classification step: median {us:.1f} us")
+    assert math.isfinite(us) and us > 0.0
 
 
 def test_profile_writes_a_pstats_file_of_a_run(tmp_path: Path) -> None:

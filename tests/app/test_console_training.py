@@ -27,7 +27,7 @@ from app.console.training import (
     train_segments,
 )
 from app.emg_csv import load_class_folders
-from app.gestures_cli import load_model
+from app.gesture_models import load_model
 from core.gestures import FeatureParams, confusion_matrix, cross_validate_groups
 from core.types import EmgChunk, Gesture
 from hardware.sim.emg import EmgGenerator, typical_effort

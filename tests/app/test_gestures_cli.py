@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import app.cli
+from app.cli import gestures as gestures_command
 from app.emg_csv import load_stream_csv
 from core.gestures import FeatureParams, LdaModel
 from tests.shared_data import DATA_DIR
@@ -24,7 +25,7 @@ Cli = Callable[..., tuple[int, str, str]]
 @pytest.fixture
 def cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> Cli:
     """Run `semg ARGS` through app.cli.main with only this subcommand registered."""
-    monkeypatch.setattr(app.cli, "_SUBCOMMANDS", ("app.gestures_cli",))
+    monkeypatch.setattr(app.cli, "_SUBCOMMANDS", (gestures_command,))
 
     def run(*argv: str | Path) -> tuple[int, str, str]:
         rc = app.cli.main([str(a) for a in argv])

@@ -17,7 +17,7 @@ from serial.tools import list_ports
 from serial.tools.list_ports_common import ListPortInfo
 
 from app.cli import main
-from app.hardware_cli import classify_port
+from app.cli.hardware import classify_port
 from hardware.myo.emulator import MyoEmulator
 from hardware.roboclaw.emulator import RoboClawEmulator
 from hardware.rplidar.emulator import RplidarEmulator

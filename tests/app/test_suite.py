@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 from pathlib import Path
@@ -11,17 +10,12 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
+from app.cli import build_parser
 from app.errors import UserError
 from app.recording.reader import Recording
 from app.replay import replay_recording
 from app.scenario import SCENARIO_DIR
-from app.suite import (
-    COMBINATIONS,
-    Progress,
-    add_suite_arguments,
-    run_suite,
-    selected_combinations,
-)
+from app.suite import COMBINATIONS, Progress, selected_combinations
 from core.ntbug import Planner, Variant
 
 
@@ -35,19 +29,13 @@ def suite_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ]
     scenario = root / "tiny.toml"
     scenario.write_text("\n".join(lines).replace('name = "l_shape"', 'name = "tiny"') + "\n")
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--config", default=None)
-    parser.add_argument("--planner", default=None)
-    parser.add_argument("--variant", default="robust")
-    add_suite_arguments(parser)
-    args = parser.parse_args(
-        ["--suite", str(scenario), "--out", str(root / "out"), "--record-runs", "--jobs", "2"]
+    suite = ["run", "--suite", str(scenario), "--variant", "robust"]
+    args = build_parser().parse_args(
+        [*suite, "--out", str(root / "out"), "--record-runs", "--jobs", "2"]
     )
-    assert run_suite(args) == 0
-    serial = parser.parse_args(["--suite", str(scenario), "--out", str(root / "serial")])
-    serial.jobs = 1
-    assert run_suite(serial) == 0
+    assert args.func(args) == 0
+    serial = build_parser().parse_args([*suite, "--out", str(root / "serial"), "--jobs", "1"])
+    assert serial.func(serial) == 0
     return root / "out"
 
 
@@ -113,10 +101,9 @@ def test_default_is_both_planners_and_both_variants() -> None:
 
 
 def test_suite_needs_out() -> None:
-    parser = argparse.ArgumentParser()
-    add_suite_arguments(parser)
+    args = build_parser().parse_args(["run", "--suite"])
     with pytest.raises(UserError, match="--out"):
-        run_suite(parser.parse_args(["--suite"]))
+        args.func(args)
 
 
 def test_progress_bar_lines_when_not_a_terminal() -> None:

@@ -408,26 +408,6 @@ def test_wrong_shape_raises() -> None:
         MpcTracker(PARAMS).solve(error_state=np.zeros(2), ref_twist_body=REF)
 
 
-# -- equivalence of the call paths -----------------------------------------------------------
-
-
-def test_call_paths_agree() -> None:
-    trackers = [
-        MpcTracker(PARAMS),
-        MpcTracker(PARAMS, direct_calls=False),
-        MpcTracker(PARAMS, rebuild_each_solve=True),
-    ]
-    assert trackers[0].direct_calls and not trackers[1].direct_calls
-    rng = np.random.default_rng(5)
-    for k in range(15):
-        xe = rng.normal(size=3) * 0.03
-        ref = Twist2D(0.1 + 0.003 * k, -0.02, 0.0)
-        results = [t.solve(error_state=xe, ref_twist_body=ref) for t in trackers]
-        # identical warm-started iterates through either call path
-        np.testing.assert_array_equal(results[0].du_sequence, results[1].du_sequence)
-        np.testing.assert_allclose(results[0].du_sequence, results[2].du_sequence, atol=1e-6)
-
-
 # -- status and parameters ------------------------------------------------------------------
 
 

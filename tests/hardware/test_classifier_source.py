@@ -35,12 +35,7 @@ from app.simrig import build_sim_rig
 from core.command import Command
 from core.gestures import FeatureParams, LdaModel, features, windows
 from core.types import EmgChunk, Gesture, GestureEvent, GestureOrigin
-from hardware.classifier_source import (
-    COMMAND_GESTURE,
-    ClassifierGestureSource,
-    bench_model,
-    classify_step_us,
-)
+from hardware.classifier_source import COMMAND_GESTURE, ClassifierGestureSource
 from hardware.sim.emg import MEASURED_MAV_BY_GESTURE, EmgGenerator, SimEmgSource, typical_effort
 from tests.shared_data import DATA_DIR
 
@@ -53,7 +48,20 @@ FP = FeatureParams()
 
 @pytest.fixture(scope="module")
 def model() -> LdaModel:
-    return bench_model(0)[0]
+    """A 5-class LDA on the simulated arm (seed 0), 1,200 samples of each gesture."""
+    gen = EmgGenerator(0)
+    classes = list(MEASURED_MAV_BY_GESTURE)
+    xs, ys = [], []
+    for i, g in enumerate(classes):
+        f = features(windows(gen.generate(1200, effort=typical_effort(g), gesture=g), FP), FP)
+        xs.append(f)
+        ys.append(np.full(f.shape[0], i))
+    return LdaModel.fit(
+        np.concatenate(xs),
+        np.concatenate(ys),
+        class_names=[g.value for g in classes],
+        feature_params=FP,
+    )
 
 
 class ScriptedEmg:
@@ -245,12 +253,6 @@ def test_set_model_refuses_a_mismatched_stream_and_keeps_the_old_model(
     assert ok.model is model
     with pytest.raises(ValueError, match="gap_s"):
         ClassifierGestureSource(emg, gap_s=0.0)
-
-
-def test_classify_step_benchmark_prints_a_positive_median() -> None:
-    us = classify_step_us(True)
-    print(f"one live classification step: median {us:.1f} us")
-    assert math.isfinite(us) and us > 0.0
 
 
 class ArrayEmg(ScriptedEmg):

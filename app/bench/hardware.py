@@ -1,7 +1,7 @@
 """Hardware numbers: decoder throughput, scan-to-command latency, driver CPU at full rates.
 
-`hardware_benchmarks(quick)` prints a table and returns the numbers; `python -m app.bench_hw
-[--quick] [--json]` runs it alone (app.bench calls the function for `semg bench`).
+`hardware_benchmarks(quick)` prints a table and returns the numbers; `python -m
+app.bench.hardware [--quick] [--json]` runs it alone (`semg bench` calls the function).
 
 Set-up for the latency and CPU runs (hardware.hil): two Myo emulators (200 Hz raw EMG each), an
 RPLIDAR emulator streaming 2,000-node revolutions at 10 Hz from the `l_shape` world, a RoboClaw
@@ -281,7 +281,7 @@ def _event_run(rig: _Rig, n_scans: int) -> dict[str, float]:
     starts: list[float] = []
     while len(starts) < n_scans:
         if not wait(1.0):
-            raise RuntimeError("bench_hw: the RPLIDAR emulator stopped sending scans")
+            raise RuntimeError("bench hardware: the RPLIDAR emulator stopped sending scans")
         t = time.monotonic()
         if rig.loop.tick(t - rig.t0).scan is not None:
             starts.append(t)
@@ -372,7 +372,7 @@ def _print_table(r: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m app.bench_hw", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m app.bench.hardware", description=__doc__)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--json", action="store_true", help="also print the numbers as JSON")
     args = parser.parse_args(argv)
@@ -384,6 +384,3 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
-
-
-__all__ = ["hardware_benchmarks"]

@@ -17,7 +17,17 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from app.errors import UserError
+from serial.tools import list_ports
+
+from app.scenario import load_scenario, to_world
+from core.types import Pose2D
+from hardware.hil import start_hil
+from hardware.myo.driver import MyoDriver, MyoRole
+from hardware.myo.emulator import main as myo_main
+from hardware.roboclaw.driver import RoboClawBase
+from hardware.roboclaw.emulator import main as roboclaw_main
+from hardware.rplidar.driver import RplidarDriver
+from hardware.rplidar.emulator import main as rplidar_main
 
 # USB vendor:product ids seen on the devices (pyserial's list_ports reports them).
 BLED112_USB_ID = (0x2458, 0x0001)  # Silicon Labs (Bluegiga) BLED112 dongle
@@ -38,25 +48,15 @@ def classify_port(vid: int | None, pid: int | None) -> str:
 
 def _emulator_main(name: str) -> Callable[[list[str]], int]:
     if name == "myo":
-        from hardware.myo.emulator import main as myo_main
-
         return myo_main
     if name == "rplidar":
-        from hardware.rplidar.emulator import main as rplidar_main
-
         return rplidar_main
-    from hardware.roboclaw.emulator import main as roboclaw_main
-
     return roboclaw_main
 
 
 def run_emulate(args: argparse.Namespace) -> int:
     if args.device != "all":
         return int(_emulator_main(args.device)(list(args.rest)))
-    from app.scenario import load_scenario, to_world
-    from core.types import Pose2D
-    from hardware.hil import start_hil
-
     scenario = load_scenario(args.scenario)
     poses = [(e.t_s, e.gesture) for e in scenario.operator]
     x0, y0 = scenario.robot.start_xy_m
@@ -80,8 +80,6 @@ def run_emulate(args: argparse.Namespace) -> int:
 def _probe(device: str, kind: str) -> str:
     try:
         if kind.startswith("BLED112"):
-            from hardware.myo.driver import MyoDriver, MyoRole
-
             myo = MyoDriver(device, role=MyoRole.EMG, timeout_s=3.0)
             myo.open()
             try:
@@ -90,8 +88,6 @@ def _probe(device: str, kind: str) -> str:
             finally:
                 myo.close()
         if kind.startswith("CP210x"):
-            from hardware.rplidar.driver import RplidarDriver
-
             lidar = RplidarDriver(device)
             lidar.open()
             try:
@@ -106,8 +102,6 @@ def _probe(device: str, kind: str) -> str:
             finally:
                 lidar.close()
         if kind.startswith("RoboClaw"):
-            from hardware.roboclaw.driver import RoboClawBase
-
             base = RoboClawBase(device)
             base.open()
             try:
@@ -122,8 +116,6 @@ def _probe(device: str, kind: str) -> str:
 
 
 def run_devices(args: argparse.Namespace) -> int:
-    from serial.tools import list_ports
-
     rows: list[dict[str, Any]] = []
     for port in sorted(list_ports.comports(), key=lambda p: p.device):
         kind = classify_port(port.vid, port.pid)
@@ -159,6 +151,3 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     d.add_argument("--probe", action="store_true", help="ask each known device for its identity")
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=run_devices)
-
-
-__all__ = ["UserError", "add_parser", "classify_port"]
