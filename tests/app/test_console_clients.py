@@ -22,9 +22,9 @@ def test_clients_connecting_together_are_all_built() -> None:
         for c in clients:
             assert c.ready.wait(20.0) and c.error is None, c.error
         deadline = time.monotonic() + 20.0
-        while len(app.page._clients) < len(clients) and time.monotonic() < deadline:
+        while len(app.page.controls.clients()) < len(clients) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert len(app.page._clients) == len(clients)
+        assert len(app.page.controls.clients()) == len(clients)
         assert len(app.lease.connected) == len(clients)
         assert app.lease.holder is not None  # the first connected local client drives
     finally:
@@ -71,11 +71,11 @@ def test_values_outside_the_widgets_ranges_sent_through_the_websocket_are_refuse
         ws.send(camera_hello())
         reader.start()
         deadline = time.monotonic() + 20.0
-        while not app.page._clients and time.monotonic() < deadline:
+        while not app.page.controls.clients() and time.monotonic() < deadline:
             time.sleep(0.05)
-        (cid,) = app.page._clients
+        (cid,) = app.page.controls.clients()
         assert app.lease.holder == cid  # the first local client drives
-        cc = app.page._clients[cid]
+        cc = app.page.controls.clients()[cid]
         lsafe, planner = cc.planner["safe_distance_m"], cc.planner["planner"]
         before = app.runner.loop.planner.params
 

@@ -17,7 +17,7 @@ from PIL import Image
 from playwright.sync_api import Locator
 
 from app.console import draw, panel
-from app.console import page as console_page
+from app.console import scene as console_scene
 from app.console.actions import StallSource
 from app.console.app import ConsoleApp
 from app.console.runner import LoopRunner
@@ -161,8 +161,8 @@ def test_page_connects_and_shows_pattern_stiffness_and_map(fresh: ConsoleApp, dr
     inscribed = draw.costmap_lut()[Cost.INSCRIBED_INFLATED_OBSTACLE, :3]
     counts = {
         "inscribed cells": _near(rgb, inscribed, 40),
-        "laser points": _near(rgb, np.array(console_page.COLOUR_SCAN), 40),
-        "robot footprint": _near(rgb, np.array(console_page.COLOUR_ROBOT), 40),
+        "laser points": _near(rgb, np.array(console_scene.COLOUR_SCAN), 40),
+        "robot footprint": _near(rgb, np.array(console_scene.COLOUR_ROBOT), 40),
     }
     assert min(counts.values()) >= 30, counts
 
