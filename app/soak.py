@@ -132,7 +132,6 @@ def run_soak(config: Config, params: SoakParams, *, progress: bool = False) -> S
     page = ConsolePage(
         server,
         actions=actions,
-        lease=lease,
         runner=lambda: runner,
         geometry=cfg.robot,
         params=PageParams(environment_map=False),

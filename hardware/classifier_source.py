@@ -1,4 +1,4 @@
-"""The trainable classifier as a live gesture source (issue 5).
+"""The trainable classifier as a live gesture source.
 
 `ClassifierGestureSource` wraps the gesture arm's raw EMG (any `EmgSource`: a Myo driver's
 `read_emg`, or the simulated gesture arm) and is itself a `GestureSource`: every

@@ -52,7 +52,6 @@ def bench_console(config: Config, *, realtime_s: float, free_s: float) -> dict[s
             page = ConsolePage(
                 server,
                 actions=actions,
-                lease=lease,
                 runner=functools.partial(_same, runner),
                 geometry=cfg.robot,
                 params=PageParams(environment_map=False),

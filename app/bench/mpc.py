@@ -50,7 +50,6 @@ class CvxpyMpc:
     def __init__(self, params: MpcParams) -> None:
         import cvxpy as cp
 
-        self.cp = cp
         n = 3 * params.control_horizon
         rows = 3 * params.horizon
         self.du = cp.Variable(n)

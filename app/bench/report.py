@@ -20,7 +20,7 @@ TARGETS = {
     "stiffness_samples_per_s": 1e6,
     "classify_us_median": 500.0,
 }
-"""The targets of issue #7 (the report marks each measured value against its target)."""
+"""The performance targets (the report marks each measured value against its target)."""
 
 
 def _fmt(v: Any, spec: str = ".1f") -> str:

@@ -291,7 +291,6 @@ class ConsoleApp:
         self.page = ConsolePage(
             server,
             actions=self.actions,
-            lease=self.lease,
             runner=lambda: self.backend.runner,
             geometry=self.config.robot,
             params=self._page_params(scenario),
@@ -345,7 +344,6 @@ class ConsoleApp:
         self.page = ConsolePage(
             server,
             actions=self.actions,
-            lease=self.lease,
             runner=lambda: self.runner,
             geometry=recording.config.robot,
             params=self._page_params_for(np.concatenate(points)),

@@ -26,8 +26,7 @@ from app.console.actions import (
     Outcome,
     StallSource,
 )
-from app.console.lease import ControlLease
-from app.console.runner import LoopRunner, Snapshot
+from app.console.runner import Snapshot
 from app.console.scene import Z_MAP_M, outline_shadow
 from core.escape import EscapeSide
 from core.ntbug import Planner, Variant
@@ -99,21 +98,18 @@ def outside_input_range(handle: InputHandle, value: object) -> str | None:
 
 class Controls:
     """Builds each client's controls on connect, binds them to `actions`, and keeps their
-    enabled state in step with the lease (`refresh`, on the UI thread)."""
+    enabled state in step with the actions' lease (`refresh`, on the UI thread)."""
 
     def __init__(
         self,
         server: viser.ViserServer,
-        *,
         actions: ConsoleActions,
-        lease: ControlLease,
-        runner: Callable[[], LoopRunner],
         demo: DemoOptions | None = None,
+        *,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.actions = actions
-        self.lease = lease
-        self._runner = runner
+        self.lease = actions.lease
         self.demo = demo
         self._clock = clock
         self._lock = threading.Lock()
@@ -152,7 +148,7 @@ class Controls:
     def _build_client(self, client: viser.ClientHandle) -> None:
         cid = client.client_id
         change = self.lease.connect(cid)
-        self._runner().log_event(change.message)
+        self.actions.runner.log_event(change.message)
         cg = client.gui
         banner = cg.add_html(
             panel.lease_html(client_id=cid, holder=self.lease.holder, pending_from=None), order=1
@@ -167,7 +163,7 @@ class Controls:
                            (keep, "keep")):  # fmt: skip
             self._bind_lease(handle, op)
 
-        snap = self._runner().latest()
+        snap = self.actions.runner.latest()
         with self._drive_folder:
             estop = cg.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, order=21)
             self._on_click(estop, self.actions.estop)
@@ -323,7 +319,7 @@ class Controls:
             if not built:
                 self._gone.add(client.client_id)
         change = self.lease.disconnect(client.client_id)
-        self._runner().log_event(change.message)
+        self.actions.runner.log_event(change.message)
         self._lease_dirty.set()
 
     def _lease_action(self, ev: viser.GuiEvent[viser.GuiButtonHandle], op: str) -> None:
@@ -336,7 +332,7 @@ class Controls:
             change = self.lease.release(cid)
         else:
             change = self.lease.answer(cid, hand_over=op == "hand")
-        self._runner().log_event(change.message)
+        self.actions.runner.log_event(change.message)
         self._lease_dirty.set()
 
     def _drive(self, button: DriveButton, client_id: int | None) -> Outcome:
@@ -370,14 +366,14 @@ class Controls:
             refused = outside_input_range(ev.target, value)
             if refused is not None:
                 # only a client talking to the websocket directly gets past the widget's range
-                self._runner().log_event(f"client {ev.client_id}: {refused}")
+                self.actions.runner.log_event(f"client {ev.client_id}: {refused}")
                 self._act(ev.client, Outcome(False, refused))
                 return
             try:
                 outcome = fn(ev.client_id, value)
             except (ValueError, TypeError) as err:  # e.g. a dropdown value that is no choice
                 outcome = Outcome(False, f"{ev.target.label}: {err}")
-                self._runner().log_event(f"client {ev.client_id}: {outcome.message}")
+                self.actions.runner.log_event(f"client {ev.client_id}: {outcome.message}")
             self._act(ev.client, outcome)
 
         handle.on_update(cb)
@@ -408,14 +404,14 @@ class Controls:
             self._apply_lease()
         change = self.lease.poll(now_s=self._clock())
         if change is not None:
-            self._runner().log_event(change.message)
+            self.actions.runner.log_event(change.message)
             self._apply_lease()
 
     def _apply_lease(self) -> None:
         holder = self.lease.holder
         pending = self.lease.pending
         pending_from = pending.client_id if pending is not None else None
-        snap = self._runner().latest()
+        snap = self.actions.runner.latest()
         with self._lock:
             clients = list(self._clients.items())
         for cid, cc in clients:

@@ -1,6 +1,6 @@
 """Who drives: one client holds control at a time, the others watch.
 
-Rules (issue 3, "One client drives at a time"):
+Rules:
 - The first client to connect while nobody holds control gets it.
 - "Take control" from a viewer is granted at once when nobody holds control; otherwise it asks
   the holder, who can hand over or keep control. A request the holder leaves unanswered for
@@ -104,6 +104,16 @@ class ControlLease:
     def _change(self, outcome: LeaseOutcome, before: int | None, message: str) -> LeaseChange:
         return LeaseChange(outcome, before, self._holder, message)
 
+    def _holder_leaves(self, before: int | None, *, granted: str, released: str) -> LeaseChange:
+        """The holder gives up control (under the lock): to the pending requester if there is
+        one (`granted` + its id), else to nobody (`released`)."""
+        if self._pending is not None:
+            self._holder = self._pending.client_id
+            self._pending = None
+            return self._change(LeaseOutcome.GRANTED, before, f"{granted} {self._holder}")
+        self._holder = None
+        return self._change(LeaseOutcome.RELEASED, before, released)
+
     def connect(self, client_id: int) -> LeaseChange:
         with self._lock:
             before = self._holder
@@ -129,19 +139,10 @@ class ControlLease:
                 return self._change(
                     LeaseOutcome.UNCHANGED, before, f"client {client_id} disconnected"
                 )
-            if self._pending is not None:
-                self._holder = self._pending.client_id
-                self._pending = None
-                return self._change(
-                    LeaseOutcome.GRANTED,
-                    before,
-                    f"client {client_id} (holder) disconnected: control to client {self._holder}",
-                )
-            self._holder = None
-            return self._change(
-                LeaseOutcome.RELEASED,
+            return self._holder_leaves(
                 before,
-                f"client {client_id} (holder) disconnected: nobody has control",
+                granted=f"client {client_id} (holder) disconnected: control to client",
+                released=f"client {client_id} (holder) disconnected: nobody has control",
             )
 
     def request(self, client_id: int, *, now_s: float) -> LeaseChange:
@@ -206,17 +207,10 @@ class ControlLease:
                 return self._change(
                     LeaseOutcome.UNCHANGED, before, f"client {client_id} does not hold control"
                 )
-            if self._pending is not None:
-                self._holder = self._pending.client_id
-                self._pending = None
-                return self._change(
-                    LeaseOutcome.GRANTED,
-                    before,
-                    f"client {client_id} released control to client {self._holder}",
-                )
-            self._holder = None
-            return self._change(
-                LeaseOutcome.RELEASED, before, f"client {client_id} released control"
+            return self._holder_leaves(
+                before,
+                granted=f"client {client_id} released control to client",
+                released=f"client {client_id} released control",
             )
 
     def poll(self, *, now_s: float) -> LeaseChange | None:

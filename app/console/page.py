@@ -27,7 +27,6 @@ from numpy.typing import NDArray
 from app.console import panel, training
 from app.console.actions import ConsoleActions
 from app.console.controls import Controls, DemoOptions
-from app.console.lease import ControlLease
 from app.console.page_params import PageParams
 from app.console.runner import LoopRunner, Snapshot, next_deadline
 from app.console.scene import SceneView
@@ -54,14 +53,14 @@ _PLOTS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
 
 
 class ConsolePage:
-    """Builds the page on `server` and refreshes it from `runner()` snapshots."""
+    """Builds the page on `server` and refreshes it from `runner()` snapshots; the controls act
+    through `actions` (and follow its lease)."""
 
     def __init__(
         self,
         server: viser.ViserServer,
         *,
         actions: ConsoleActions,
-        lease: ControlLease,
         runner: Callable[[], LoopRunner],
         geometry: MecanumGeometry,
         params: PageParams | None = None,
@@ -96,9 +95,7 @@ class ConsolePage:
             self._gesture_html = gui.add_html(panel.gesture_html(None, None), order=14)
             self._robot_html = gui.add_html('<div id="semg-robot"></div>', order=15)
             self._health_html = gui.add_html('<table id="semg-health"></table>', order=16)
-        self.controls = Controls(
-            server, actions=actions, lease=lease, runner=runner, demo=demo, clock=clock
-        )
+        self.controls = Controls(server, actions, demo, clock=clock)
         self.training = training.add_panel(server, actions=actions, runner=runner, order=33)
         with gui.add_folder("Plots (last 30 s)", order=50):
             self._plots = [

@@ -11,8 +11,8 @@ recorded control period and plays every recorded tick whose time the replay cloc
 Pause freezes the replay clock, speed scales it (0.1 .. 16), and the recording ends paused on its
 last tick. Seeking builds a new runner (`ReplayRunner(..., start_s=t)`) that replays silently from
 the first tick to t, because the loop's state (costmap memory, planner, reference) is the sum of
-everything before: the console swaps it in like a scenario restart. A 90 s recording replays at
-about 200 times real time, so a seek costs well under a second.
+everything before: the console swaps it in like a scenario restart (replaying runs far faster
+than real time, so a seek is short).
 
 Replay is view-only: operator actions from the page are refused (logged), because a decision the
 recording did not make would make every later tick differ from it.

@@ -162,7 +162,6 @@ class Snapshot:
     costmap: CostmapSnapshot | None
     scan: Scan | None  # the newest consumed scan ...
     scan_pose: Pose2D | None  # ... and the pose it was consumed at
-    obstacle_cell_xy_m: tuple[float, float] | None
     true_pose: Pose2D | None  # demo mode only
     world_polygons_m: tuple[NDArray[np.float64], ...]  # demo mode: true outlines at t_s
 
@@ -390,7 +389,6 @@ class LoopRunner:
                 origin_xy_m=loop.costmap.origin_xy_m,
                 resolution_m=loop.costmap.resolution_m,
             )
-        closest = loop.costmap.closest_obstacle(record.pose)
         true_pose: Pose2D | None = None
         polygons: tuple[NDArray[np.float64], ...] = ()
         if self.rig is not None:
@@ -407,7 +405,6 @@ class LoopRunner:
             costmap=self._costmap,
             scan=self._scan,
             scan_pose=self._scan_pose,
-            obstacle_cell_xy_m=closest.cell_xy_m if closest.found else None,
             true_pose=true_pose,
             world_polygons_m=polygons,
         )

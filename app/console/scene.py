@@ -248,7 +248,7 @@ class SceneView:
         )
         if self._costmap is None or anchor != self._canvas_anchor:
             cx, cy = draw.costmap_center_xy_m((anchor[0] * res, anchor[1] * res), canvas_shape, res)
-            # A new node under a new name: re-adding "/costmap" in place showed the new texture
+            # A new node under a new name: re-adding "/costmap" in place shows the new texture
             # at the old canvas position in the browser (offset by the re-anchoring shift).
             if self._costmap is not None:
                 self._costmap.remove()
@@ -282,7 +282,7 @@ class SceneView:
     ) -> None:
         """The actual and reference tails as one dot per tick (point clouds updated in place:
         a line node rebuilds its geometry and fringe pass in the browser on every change, which
-        cost software-rendered Chromium most of its frame rate). The reference is drawn as
+        a software-rendered browser cannot afford at the UI rate). The reference is drawn as
         smaller dots on top, so both show where they part."""
         keep = hist["t_s"] >= t_now_s - self.params.trail_s
         rows = math.ceil(self.params.trail_s / period_s) + 1  # one a tick: a fixed shape

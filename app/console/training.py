@@ -1,4 +1,4 @@
-"""The console's "Train gestures" flow and the gesture-source selector (issue 5).
+"""The console's "Train gestures" flow and the gesture-source selector.
 
 Screen-guided training in the manner of LibEMG: for each of M repetitions, for each class, the page
 shows "get ready: FIST" with a countdown (prepare_s), then "hold FIST" with a countdown (hold_s)
@@ -17,8 +17,7 @@ In demo mode the simulated gesture arm (app.simrig.SimRig.set_gesture_arm) perfo
 hold (and rests otherwise), or one fixed gesture, e.g. fist to drive forward with the classifier.
 A class whose name is not one of the simulated gestures (rest, fist, fingers_spread, wave_in,
 wave_out, double_tap) is performed as rest. The simulated classes are far apart, so the demo's
-accuracy (about 100 %) says nothing about a real arm; the real recordings score 99.35 % in
-`semg gestures eval`.
+accuracy says nothing about a real arm (`semg gestures eval` scores real recordings).
 
 Threads: viser callbacks only change this panel's state under its lock and post loop actions;
 one panel thread (10 Hz) moves the session along, updates the panel's own GUI elements and hands
@@ -113,7 +112,6 @@ class Step:
     index: int
     rep: int  # 1-based
     class_name: str
-    prepare_start_s: float
     hold_start_s: float
     hold_end_s: float
 
@@ -166,7 +164,7 @@ class TrainingPlan:
             for c, name in enumerate(self.classes):
                 i = r * len(self.classes) + c
                 t = i * self.step_s
-                out.append(Step(i, r + 1, name, t, t + self.prepare_s, t + self.step_s))
+                out.append(Step(i, r + 1, name, t + self.prepare_s, t + self.step_s))
         return tuple(out)
 
 
