@@ -1,5 +1,9 @@
 """The folders' import rules (STYLE.md): core/ imports numpy, scipy and osqp only; hardware/ adds
-pyserial; only app/ imports viser. Read from the source, so a new import cannot slip in."""
+pyserial; only app/ imports viser. Read from the source, so a new import cannot slip in.
+
+The module import graph of app/, core/ and hardware/ (every import statement, inside functions
+too) has no cycle; imports sit at the top of a module unless FUNCTION_LEVEL_IMPORTS lists them
+with the reason; nothing imports through importlib; only the command line imports app.cli."""
 
 from __future__ import annotations
 
@@ -200,3 +204,14 @@ def test_no_dynamic_imports() -> None:
                 if name in ("import_module", "__import__"):
                     offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert offenders == []
+
+
+def test_only_the_command_line_imports_command_modules() -> None:
+    """app.cli.* parse, print and exit; the services they call never reach back into them."""
+    graph = _import_graph()
+    offenders = {
+        module: sorted(t for t in targets if t == "app.cli" or t.startswith("app.cli."))
+        for module, targets in graph.items()
+        if not (module == "app.cli" or module.startswith("app.cli.") or module == "app.__main__")
+    }
+    assert {m: t for m, t in offenders.items() if t} == {}

@@ -1,22 +1,22 @@
 """`semg` command line.
 
-Layout of app/: the command modules live here, one per subcommand (`app.cli.<command>`); they
-parse arguments, turn bad input into `UserError` (exit 2), print, and return the exit code. The
-work is done by service modules that know nothing of argparse and are what other modules and
-the tests call:
+Layout of app/: command modules apart from the services they call.
 
-    app.cli.run       -> app.run (simulate, scenario_config), app.suite (run_suite)
-    app.cli.bench     -> app.bench (the report's sections, run_bench, print_report)
-    app.cli.gestures  -> app.gesture_models (fit, evaluate, model files)
-    app.cli.console   -> app.console (ConsoleApp: backend, page, recording)
-    app.cli.replay    -> app.replay (replay_recording, analyse_scans)
-    app.cli.report    -> app.report (write_report, write_comparison)
-    app.cli.hardware  -> hardware.*.emulator, hardware.hil, app.devices (ports, probes)
-    app.cli.soak      -> app.soak (run_soak)
+    app/cli/<command>.py   one per subcommand: arguments, bad input as UserError (exit 2),
+                           printing, the exit code
+    app/run.py             simulate, scenario_config, the tick CSV      (semg run)
+    app/suite.py           run_suite: every planner x variant           (semg run --suite)
+    app/bench/             the performance report, a module a section   (semg bench)
+    app/gesture_models.py  fit and score gesture models, model files    (semg gestures, console)
+    app/console/           ConsoleApp: backend, page, recording         (semg console)
+    app/replay.py          replay_recording, analyse_scans              (semg replay)
+    app/report.py          write_report, write_comparison               (semg report)
+    app/soak.py            run_soak                                     (semg soak)
 
-Services never import a command module. Each command module exposes `add_parser(subparsers)`,
-which registers its parser with `set_defaults(func=run)`; `run(args) -> int` returns the exit
-code.
+`semg emulate` and `semg devices` call hardware.*.emulator, hardware.hil and the drivers
+directly. Services know nothing of argparse and never import a command module; other modules
+and the tests call them. Each command module exposes `add_parser(subparsers)`, which registers
+its parser with `set_defaults(func=run)`; `run(args) -> int` returns the exit code.
 """
 
 from __future__ import annotations
