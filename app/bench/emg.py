@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -40,18 +41,7 @@ def bench_emg(config: Config, *, quick: bool) -> dict[str, Any]:
         Gesture.WAVE_IN,
         Gesture.WAVE_OUT,
     ]
-    xs, ys = [], []
-    for i, g in enumerate(classes):
-        rec = gen.generate(2000, effort=0.6, gesture=g)
-        f = features(windows(rec, fp), fp)
-        xs.append(f)
-        ys.append(np.full(f.shape[0], i))
-    model = LdaModel.fit(
-        np.concatenate(xs),
-        np.concatenate(ys),
-        class_names=[g.value for g in classes],
-        feature_params=fp,
-    )
+    model, _ = _fit_simulated(gen, classes, n_samples=2000, effort=lambda g: 0.6, params=fp)
     test = windows(gen.generate(4000, effort=0.6, gesture=Gesture.FIST), fp)
     n_win = min(test.shape[0], 200 if quick else 2000)
     ctimes = []
@@ -65,9 +55,8 @@ def bench_emg(config: Config, *, quick: bool) -> dict[str, Any]:
         "stiffness_chunk_samples": int(chunk.shape[0]),
         "classify_us_median": stats_us(ctimes)["median"],
         "classify_us_p99": stats_us(ctimes)["p99"],
-        "classify_step_us_median": None,
+        "classify_step_us_median": classify_step_us(quick),
     }
-    out["classify_step_us_median"] = classify_step_us(quick)
     return out
 
 
@@ -100,25 +89,43 @@ class _ReplayEmg:
         return EmgChunk(stamps, block)
 
 
-def bench_model(seed: int = 0) -> tuple[LdaModel, np.ndarray]:
-    """A 5-class model trained on the simulated arm, and a mixed test stream (n, 8) int16."""
-    fp = FeatureParams()
-    gen = EmgGenerator(seed)
-    classes = [g for g in MEASURED_MAV_BY_GESTURE]
-    xs, ys, stream = [], [], []
+def _fit_simulated(
+    gen: EmgGenerator,
+    classes: Sequence[Gesture],
+    *,
+    n_samples: int,
+    effort: Callable[[Gesture], float],
+    params: FeatureParams,
+) -> tuple[LdaModel, list[np.ndarray]]:
+    """An LDA on n_samples of each class from the simulated arm, and those recordings."""
+    xs, ys, recordings = [], [], []
     for i, g in enumerate(classes):
-        rec = gen.generate(1200, effort=typical_effort(g), gesture=g)
-        f = features(windows(rec, fp), fp)
+        rec = gen.generate(n_samples, effort=effort(g), gesture=g)
+        f = features(windows(rec, params), params)
         xs.append(f)
         ys.append(np.full(f.shape[0], i))
-        stream.append(rec[:400])
+        recordings.append(rec)
     model = LdaModel.fit(
         np.concatenate(xs),
         np.concatenate(ys),
         class_names=[g.value for g in classes],
-        feature_params=fp,
+        feature_params=params,
     )
-    return model, np.concatenate(stream)
+    return model, recordings
+
+
+def bench_model(seed: int = 0) -> tuple[LdaModel, np.ndarray]:
+    """A model of the gestures the simulated arm has profiles for, and a mixed test stream of
+    them (n, 8) int16."""
+    gen = EmgGenerator(seed)
+    model, recordings = _fit_simulated(
+        gen,
+        list(MEASURED_MAV_BY_GESTURE),
+        n_samples=1200,
+        effort=typical_effort,
+        params=FeatureParams(),
+    )
+    return model, np.concatenate([rec[:400] for rec in recordings])
 
 
 def classify_step_us(quick: bool) -> float:
