@@ -30,6 +30,7 @@ from core.types import Gesture
 from hardware.emulation import PtyEmulator, serve_until_interrupted
 from hardware.myo import bgapi, myohw
 from hardware.myo.bgapi import Command, Event, Packet
+from hardware.sim.emg import EmgGenerator
 
 EmgProvider = Callable[[int], NDArray[np.integer]]
 """n -> (n, 8) raw samples in -128..127."""
@@ -611,8 +612,6 @@ class MyoEmulator(PtyEmulator):
 
 def _generator_provider(*, seed: int, effort: float, gesture: Callable[[], Gesture]) -> EmgProvider:
     """The simulated twin's EMG (hardware.sim.emg), following the pose being reported."""
-    from hardware.sim.emg import EmgGenerator  # only the generator mode needs scipy's filters
-
     generator = EmgGenerator(seed=seed)
 
     def provider(n: int) -> NDArray[np.integer]:

@@ -1,5 +1,5 @@
 """The console's training flow without a browser (app/console/training.py) and the
-leave-one-group-out cross-validation (core/gestures.py).
+leave-one-group-out cross-validation (core/gestures/evaluation.py).
 
 Oracles: the prompt schedule computed by hand; the samples of each hold selected by their stamps
 (values encode the sample index); the files read back by the CLI's loader; cross-validation on
@@ -27,7 +27,7 @@ from app.console.training import (
     train_segments,
 )
 from app.emg_csv import load_class_folders
-from app.gestures_cli import load_model
+from app.gesture_models import load_model
 from core.gestures import FeatureParams, confusion_matrix, cross_validate_groups
 from core.types import EmgChunk, Gesture
 from hardware.sim.emg import EmgGenerator, typical_effort
