@@ -18,9 +18,9 @@ from types import MappingProxyType
 import numpy as np
 from numpy.typing import ArrayLike
 
-from core.params import check_params, param
 from core.gestures.features import FeatureParams, features
 from core.gestures.model import LdaModel
+from core.params import check_params, param
 
 COMMANDS = ("forward", "backward", "left", "right", "stop", "none")
 DEFAULT_COMMAND_MAP: Mapping[str, str] = MappingProxyType(

@@ -17,8 +17,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
-from core.params import check_value, declare
 from core.gestures.features import FeatureParams
+from core.params import check_value, declare
 
 _SHRINKAGE = declare(doc="Ledoit-Wolf shrinkage intensity, forced", ge=0.0, le=1.0)
 

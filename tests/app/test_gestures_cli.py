@@ -213,7 +213,7 @@ def test_bad_flags_refused(cli: Cli, tmp_path: Path) -> None:
     root = _tiny_root(tmp_path)
     _assert_refused(
         cli("gestures", "train", root, "--out", tmp_path / "m.json", "--window-samples", "2"),
-        "window_samples must be an int >= 3",
+        "window_samples: expected at least 3 samples, got 2",
     )
     _assert_refused(cli("gestures", "train", root), "--out")
     _assert_refused(cli("gestures"), "{train,eval}")
