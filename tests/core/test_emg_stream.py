@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import app.cli
+import app.cli.gestures
 from core.emg_stream import (
     MYO_STREAM,
     EmgStreamInfo,
@@ -157,7 +158,7 @@ def test_old_model_files_load_as_myo_counts() -> None:
 def test_eval_refuses_recordings_at_another_rate_in_one_line(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setattr(app.cli, "_SUBCOMMANDS", ("app.gestures_cli",))
+    monkeypatch.setattr(app.cli, "_SUBCOMMANDS", (app.cli.gestures,))
     out = tmp_path / "m.json"
     rc = app.cli.main(
         ["gestures", "train", str(DATA), "--include", "trial[1-3]_*", "--out", str(out)]

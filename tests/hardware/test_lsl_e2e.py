@@ -14,7 +14,7 @@ import pytest
 
 import app.cli
 from app.config import Config
-from app.gestures_cli import load_model
+from app.gesture_models import load_model
 from app.loop import ControlLoop, GestureSourceMode, SetGestureSource
 from app.scenario import load_scenario
 from app.simrig import build_sim_rig
