@@ -33,9 +33,7 @@ Cost O(lethal cells + beams) per scan, not O(beams x length); beam direction cos
 per scan geometry. Where beams are farther apart than a cell, a wedge also clears the cells
 between two rays that a raytrace would miss. Checked against a brute-force raytrace
 (tests/core/test_costmap.py): identical lethal sets at 360 beams, at most 0.5 % extra cells kept
-at 2,000 beams (rays grazing a cell corner). Measured on the 2-core dev machine: update +
-closest_obstacle median 0.175 ms for a 2,000-beam room scan with ~1,470 lethal cells, 0.09 ms
-per scan replaying the real ACES and BreezySLAM logs; costs() about 4 ms.
+at 2,000 beams (rays grazing a cell corner); `semg bench` times it.
 
 Storage is sparse: the lethal cells are kept as arrays of global integer cell indices (and their
 centres in metres), so neither the shift nor the closest-obstacle query touches the dense grid.

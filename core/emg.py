@@ -45,6 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from core.emg_stream import EmgStreamInfo, EmgUnits, channel_indices, window_samples_for
+from core.params import Ref, check_params, param
 
 ZETA_HISTORY_S = 10.0
 """Length of the zeta history kept by `StiffnessEstimator` for calibration (seconds)."""
@@ -54,68 +55,35 @@ ZETA_HISTORY_S = 10.0
 class StiffnessParams:
     """Parameters of eqs 1-5; defaults are the paper's values (Sec. V)."""
 
-    # w as a duration, 0.001 .. 10 s (0.25 s is the paper's w = 50 at 200 Hz)
-    window_s: float = 0.25
-    # eq 3's curvature per unit of the envelope, -1 .. -0.0001: negative saturates
-    # (zeta < 1 / (1 - e^alpha)); a positive alpha overflows float64 at full-scale EMG, so it is
-    # refused
-    alpha: float = -0.01
-    zeta_min: float = 8.0  # 0 .. 10000 (in the zeta of `units`; eq 3's range at these alphas)
-    zeta_max: float = 80.0  # zeta_min .. 10000
-    v_min_mps: float = 0.05  # 0 .. 1 m/s
-    v_max_mps: float = 0.15  # v_min_mps .. 1 m/s
-    # the rate the estimator runs at, 1 .. 10000 Hz (the Myo streams 200; a stream's own rate
-    # replaces it, see for_stream)
-    sample_rate_hz: float = 200.0
-    # legacy: w as a count at sample_rate_hz, 1 .. 10000 (overrides window_s); 0 = from window_s
-    window_samples: int = 0
-    units: EmgUnits = EmgUnits.COUNTS  # the units zeta_min / zeta_max were calibrated in
-    channels: tuple[int, ...] = ()  # 1-based channels eq 1 sums; () = all
+    window_s: float = param(
+        0.25, ge=0.001, le=10.0, unit="s", doc="w as a duration (the paper's 50 samples at 200 Hz)"
+    )
+    # eq 3's curvature per unit of the envelope: negative saturates (zeta < 1 / (1 - e^alpha)); a
+    # positive alpha overflows float64 at full-scale EMG, so it is refused
+    alpha: float = param(-0.01, ge=-1.0, le=-0.0001, doc="eq 3's alpha")
+    zeta_min: float = param(
+        8.0, ge=0.0, le=10000.0, doc="eq 4's zeta at rest, in the zeta of `units`"
+    )
+    zeta_max: float = param(
+        80.0, gt=Ref("zeta_min"), le=10000.0, doc="eq 4's zeta at a strong grip"
+    )
+    v_min_mps: float = param(0.05, ge=0.0, le=1.0, unit="m/s", doc="eq 5's speed at rest")
+    v_max_mps: float = param(
+        0.15, gt=Ref("v_min_mps"), le=1.0, unit="m/s", doc="eq 5's speed at a strong grip"
+    )
+    # a stream's own rate replaces it, see for_stream
+    sample_rate_hz: float = param(
+        200.0, ge=1.0, le=10000.0, unit="Hz", doc="the rate the estimator runs at (the Myo's)"
+    )
+    window_samples: int = param(
+        0, ge=0, le=10000, unit="samples", doc="legacy: w as a count (overrides window_s; 0: off)"
+    )
+    units: EmgUnits = param(EmgUnits.COUNTS, doc="the units zeta_min / zeta_max were calibrated in")
+    channels: tuple[int, ...] = param((), ge=1, doc="1-based channels eq 1 sums; () = all")
 
     def __post_init__(self) -> None:
-        if isinstance(self.window_samples, bool) or not isinstance(self.window_samples, int):
-            raise ValueError(f"window_samples must be an int >= 0, got {self.window_samples!r}")
-        if not np.isfinite(self.alpha) or self.alpha == 0.0:
-            raise ValueError(f"alpha must be finite and != 0, got {self.alpha}")
-        if not (np.isfinite(self.zeta_min) and np.isfinite(self.zeta_max)):
-            raise ValueError(
-                f"zeta_min and zeta_max must be finite, got {self.zeta_min}, {self.zeta_max}"
-            )
-        if not self.zeta_max > self.zeta_min:
-            raise ValueError(f"zeta_max must be > zeta_min ({self.zeta_min}), got {self.zeta_max}")
-        if not (np.isfinite(self.v_min_mps) and self.v_min_mps >= 0.0):
-            raise ValueError(f"v_min_mps must be >= 0, got {self.v_min_mps}")
-        if not (np.isfinite(self.v_max_mps) and self.v_max_mps > self.v_min_mps):
-            raise ValueError(
-                f"v_max_mps must be > v_min_mps ({self.v_min_mps}), got {self.v_max_mps}"
-            )
-        if not (np.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0.0):
-            raise ValueError(f"sample_rate_hz must be > 0, got {self.sample_rate_hz}")
-        if not np.isfinite(self.window_s):
-            raise ValueError(f"window_s must be finite, got {self.window_s}")
-        if self.window_samples != 0 and not 1 <= self.window_samples <= 10000:
-            raise ValueError(
-                f"window_samples: expected 1 .. 10000 (or 0: from window_s), "
-                f"got {self.window_samples}"
-            )
-        if not isinstance(self.units, EmgUnits):
-            raise ValueError(f"units must be an EmgUnits, got {self.units!r}")
-        if not isinstance(self.channels, tuple):
-            raise ValueError(f"channels must be a tuple of channel numbers, got {self.channels!r}")
-        channel_indices(self.channels, max([1, *self.channels]))  # numbers >= 1, each once
-        bounds = (
-            ("window_s", 0.001, 10.0),
-            ("alpha", -1.0, -0.0001),
-            ("zeta_min", 0.0, 10000.0),
-            ("zeta_max", 0.0, 10000.0),
-            ("v_min_mps", 0.0, 1.0),
-            ("v_max_mps", 0.0, 1.0),
-            ("sample_rate_hz", 1.0, 10000.0),
-        )
-        for name, lo, hi in bounds:
-            value = getattr(self, name)
-            if not lo <= value <= hi:
-                raise ValueError(f"{name}: expected {lo} .. {hi}, got {value}")
+        check_params(self)
+        channel_indices(self.channels, max([1, *self.channels]))  # each channel once
 
     @property
     def zeta_sup(self) -> float:

@@ -88,12 +88,12 @@ def test_mount_xy_is_bounded(tmp_path: Path) -> None:
 
 # Each bound's edge: the value on it loads, the next one past it is refused with the range.
 EDGES = [
-    ("stiffness", "window_samples", "10000", "10001", "expected 1 .. 10000"),
-    ("stiffness", "alpha", "-1.0", "-1.5", "expected -1.0 .. -0.0001"),
-    ("stiffness", "alpha", "-0.0001", "0.01", "expected -1.0 .. -0.0001"),
-    ("stiffness", "zeta_max", "10000.0", "10000.5", "expected 0.0 .. 10000.0"),
-    ("stiffness", "v_max_mps", "1.0", "1.01", "expected 0.0 .. 1.0"),
-    ("stiffness", "sample_rate_hz", "10000.0", "20000.0", "expected 1.0 .. 10000.0"),
+    ("stiffness", "window_samples", "10000", "10001", "expected 0 .. 10000 samples"),
+    ("stiffness", "alpha", "-1.0", "-1.5", "expected -1 .. -0.0001"),
+    ("stiffness", "alpha", "-0.0001", "0.01", "expected -1 .. -0.0001"),
+    ("stiffness", "zeta_max", "10000.0", "10000.5", "expected zeta_min (8) .. 10000"),
+    ("stiffness", "v_max_mps", "1.0", "1.01", "expected v_min_mps (0.05) .. 1 m/s"),
+    ("stiffness", "sample_rate_hz", "10000.0", "20000.0", "expected 1 .. 10000 Hz"),
     ("costmap", "inflation_radius_m", "10.0", "10.5", "expected inscribed_radius_m (0.2) .. 10 m"),
     ("costmap", "cost_scaling_factor", "1000.0", "1001.0", "expected 0 .. 1000 1/m"),
     ("mpc", "horizon", "100", "101", "expected 1 .. 100 steps"),
