@@ -30,6 +30,7 @@ from app.console.runner import Snapshot
 from app.console.scene import Z_MAP_M, outline_shadow
 from core.escape import EscapeSide
 from core.ntbug import Planner, Variant
+from core.params import spec_of
 
 InputHandle = (
     viser.GuiSliderHandle[float]
@@ -75,6 +76,16 @@ class ClientControls:
     place_on_click: viser.GuiCheckboxHandle | None = None
     box_size: viser.GuiSliderHandle[float] | None = None
     outline_shadow: viser.LineSegmentsHandle | None = None  # hides the shared outlines
+
+
+def declared_range(params: object, name: str) -> tuple[float, float]:
+    """A widget's (min, max) from the parameter's declaration (core.params) on the current
+    params, so that the page offers exactly what validation accepts."""
+    spec = spec_of(type(params), name)
+    lo, hi = spec.limits(params) if spec is not None else (None, None)
+    if lo is None or hi is None:
+        raise ValueError(f"{type(params).__name__}.{name}: declared without both ends")
+    return lo, hi
 
 
 def outside_input_range(handle: InputHandle, value: object) -> str | None:
@@ -213,9 +224,11 @@ class Controls:
                 hint="left: theta_esc = -pi/2; right: +pi/2 (the paper's); auto: the shorter "
                 "way round, chosen per obstacle from the map (robust variant)",
             )
-            lsafe = cg.add_slider("l_safe (m)", 0.25, 1.5, 0.01, p.safe_distance_m, order=30.4)
+            lo, hi = declared_range(p, "safe_distance_m")
+            lsafe = cg.add_slider("l_safe (m)", lo, hi, 0.01, p.safe_distance_m, order=30.4)
+            lo, hi = declared_range(p, "line_tolerance_m")
             dsigma = cg.add_number(
-                "d_sigma (m)", p.line_tolerance_m, min=1e-4, max=0.1, step=1e-4, order=30.5
+                "d_sigma (m)", p.line_tolerance_m, min=lo, max=hi, step=1e-4, order=30.5
             )
 
         def on(handle: InputT, key: str, convert: Callable[[Any], Any]) -> None:
@@ -243,20 +256,19 @@ class Controls:
             snap.stiffness_params if snap is not None else self.actions.runner.loop.config.stiffness
         )
         with self._stiffness_folder:
-            fields = {
-                "v_min_mps": cg.add_number(
-                    "v_min (m/s)", sp.v_min_mps, min=0.0, max=1.0, step=0.005, order=31.1
-                ),
-                "v_max_mps": cg.add_number(
-                    "v_max (m/s)", sp.v_max_mps, min=0.005, max=1.0, step=0.005, order=31.2
-                ),
-                "zeta_min": cg.add_number(
-                    "zeta_min", sp.zeta_min, min=0.0, max=100.0, step=0.5, order=31.3
-                ),
-                "zeta_max": cg.add_number(
-                    "zeta_max", sp.zeta_max, min=0.5, max=101.0, step=0.5, order=31.4
-                ),
-            }
+            fields: dict[str, viser.GuiNumberHandle[float]] = {}
+            for k, (key, label, step) in enumerate(
+                (
+                    ("v_min_mps", "v_min (m/s)", 0.005),
+                    ("v_max_mps", "v_max (m/s)", 0.005),
+                    ("zeta_min", "zeta_min", 0.5),
+                    ("zeta_max", "zeta_max", 0.5),
+                )
+            ):
+                lo, hi = declared_range(sp, key)
+                fields[key] = cg.add_number(
+                    label, float(getattr(sp, key)), min=lo, max=hi, step=step, order=31.1 + 0.1 * k
+                )
             rest = cg.add_button("Capture rest (zeta_min)", order=31.5)
             grip = cg.add_button("Capture strong grip (zeta_max)", order=31.6)
         for key, handle in fields.items():

@@ -2,43 +2,40 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+
+from core.params import check_params, param
 
 
 @dataclass(frozen=True, slots=True)
 class PageParams:
-    ui_rate_hz: float = 15.0
-    slow_every_frames: int = 3  # plots and trails refresh every this many frames
-    trail_s: float = 30.0
-    command_line_half_length_m: float = 8.0
-    environment_map: bool = False  # viser's HDRI freezes software rendering for seconds
-    camera_height_m: float = 9.0
-    camera_fov_deg: float = 50.0  # narrow: the top-down view looks nearly orthographic
-    view_center_xy_m: tuple[float, float] = (0.0, 0.0)
-    events_shown: int = 10
-    costmap_refresh_s: float = 0.4  # each new texture restarts the browser's decode
-    costmap_margin_m: float = 1.0  # world-fixed canvas = window + this margin on each side
+    """How the page is drawn and refreshed (not the loop: the page only reads snapshots)."""
+
+    ui_rate_hz: float = param(15.0, ge=1.0, le=60.0, unit="Hz", doc="UI frames per second")
+    slow_every_frames: int = param(
+        3, ge=1, le=60, unit="frames", doc="plots and trails refresh every this many frames"
+    )
+    trail_s: float = param(30.0, ge=1.0, le=600.0, unit="s", doc="trails and plots this long")
+    command_line_half_length_m: float = param(
+        8.0, ge=0.5, le=100.0, unit="m", doc="the command line drawn this far each way"
+    )
+    environment_map: bool = param(
+        False, doc="viser's HDRI (it freezes software rendering for seconds)"
+    )
+    camera_height_m: float = param(9.0, ge=1.0, le=100.0, unit="m", doc="initial camera height")
+    camera_fov_deg: float = param(
+        50.0, ge=10.0, le=120.0, unit="deg", doc="narrow: the top-down view looks orthographic"
+    )
+    view_center_xy_m: tuple[float, float] = param(
+        (0.0, 0.0), ge=-1e6, le=1e6, unit="m", doc="where the camera looks first"
+    )
+    events_shown: int = param(10, ge=1, le=100, unit="lines", doc="event log lines shown")
+    costmap_refresh_s: float = param(
+        0.4, ge=0.0, le=10.0, unit="s", doc="each new costmap texture restarts the decode"
+    )
+    costmap_margin_m: float = param(
+        1.0, ge=0.0, le=20.0, unit="m", doc="world-fixed canvas: the window and this margin"
+    )
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.ui_rate_hz) and 1.0 <= self.ui_rate_hz <= 60.0):
-            raise ValueError(f"ui_rate_hz: expected 1 .. 60 Hz, got {self.ui_rate_hz}")
-        if not (1 <= self.slow_every_frames <= 60):
-            raise ValueError(f"slow_every_frames: expected 1 .. 60, got {self.slow_every_frames}")
-        if not (1.0 <= self.trail_s <= 600.0):
-            raise ValueError(f"trail_s: expected 1 .. 600 s, got {self.trail_s}")
-        if not (0.5 <= self.command_line_half_length_m <= 100.0):
-            raise ValueError(
-                "command_line_half_length_m: expected 0.5 .. 100 m, got "
-                f"{self.command_line_half_length_m}"
-            )
-        if not (1.0 <= self.camera_height_m <= 100.0):
-            raise ValueError(f"camera_height_m: expected 1 .. 100 m, got {self.camera_height_m}")
-        if not (0.0 <= self.costmap_refresh_s <= 10.0):
-            raise ValueError(f"costmap_refresh_s: expected 0 .. 10 s, got {self.costmap_refresh_s}")
-        if not (0.0 <= self.costmap_margin_m <= 20.0):
-            raise ValueError(f"costmap_margin_m: expected 0 .. 20 m, got {self.costmap_margin_m}")
-        if not (10.0 <= self.camera_fov_deg <= 120.0):
-            raise ValueError(f"camera_fov_deg: expected 10 .. 120, got {self.camera_fov_deg}")
-        if not (1 <= self.events_shown <= 100):
-            raise ValueError(f"events_shown: expected 1 .. 100, got {self.events_shown}")
+        check_params(self)

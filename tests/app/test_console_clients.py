@@ -82,10 +82,10 @@ def test_values_outside_the_widgets_ranges_sent_through_the_websocket_are_refuse
         def uuid(handle: object) -> str:
             return str(handle._impl.uuid)  # type: ignore[attr-defined]
 
-        # l_safe 3.0 m is valid for NT-Bug (0.05 .. 5 m) but not offered by the slider (0.25 ..
-        # 1.5 m); inf and a planner that does not exist are no values at all
+        # l_safe 6.0 m is outside NT-Bug's declaration (0.05 .. 5 m), which the slider offers;
+        # inf and a planner that does not exist are no values at all
         # (one at a time: a callback reads the handle's value, which the next message replaces)
-        for handle, value in ((lsafe, 3.0), (lsafe, float("inf")), (planner, "ntbug9")):
+        for handle, value in ((lsafe, 6.0), (lsafe, float("inf")), (planner, "ntbug9")):
             _send_update(ws, uuid(handle), value)
             time.sleep(0.3)
 
@@ -96,7 +96,7 @@ def test_values_outside_the_widgets_ranges_sent_through_the_websocket_are_refuse
         while len(refusals()) < 3 and time.monotonic() < deadline:
             time.sleep(0.05)
         texts = refusals()
-        assert any("l_safe (m): expected 0.25 .. 1.5, got 3.0" in t for t in texts), texts
+        assert any("l_safe (m): expected 0.05 .. 5.0, got 6.0" in t for t in texts), texts
         assert any("expected a finite number" in t for t in texts), texts
         assert any("'ntbug9' is not one of the choices" in t for t in texts), texts
         time.sleep(0.2)  # a few ticks
