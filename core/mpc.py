@@ -413,12 +413,8 @@ class MpcTracker:
             p_mat, np.zeros(n), a_mat, self._lower, self._upper, **osqp_settings(params)
         )
 
-        self._u_prev = np.zeros(N_INPUT)
-        self._twist_prev = Twist2D.zero()
-        self._failures = 0
-        self._consecutive_failures = 0
-        self._injected = 0
-        self._cold_start = False
+        self.reset()
+        self._cold_start = False  # nothing to forget yet: the first solve starts from zero
 
     # -- public ---------------------------------------------------------------------------------
 
@@ -530,17 +526,8 @@ class MpcTracker:
         u1, u2, u3 = u.tolist()
         c = math.cos(th_e)
         twist = Twist2D(ref.vx_mps * c - u1, ref.vy_mps * c - u2, ref.wz_radps - u3)
-        self._u_prev = u
-        self._twist_prev = twist
         self._consecutive_failures = 0
-        return MpcResult(
-            u=u,
-            twist_cmd=twist,
-            status=status,
-            solve_time_s=time.perf_counter() - t0,
-            iterations=iterations,
-            du_sequence=du,
-        )
+        return self._finish(u, twist, status, iterations, du, t0)
 
     # -- internals ------------------------------------------------------------------------------
 
@@ -571,16 +558,28 @@ class MpcTracker:
         u = control_from_twist(twist=twist, ref_twist_body=ref, theta_e_rad=c)
         if not np.all(np.isfinite(u)):
             u = np.zeros(N_INPUT)
-        self._u_prev = u
-        self._twist_prev = twist
         self._failures += 1
         self._consecutive_failures += 1
         self._cold_start = True
+        return self._finish(u, twist, status, iterations, self._no_du_sequence.copy(), t0)
+
+    def _finish(
+        self,
+        u: NDArray[np.float64],
+        twist: Twist2D,
+        status: SolveStatus,
+        iterations: int,
+        du: NDArray[np.float64],
+        t0: float,
+    ) -> MpcResult:
+        """Remember u and the twist as the previous tick's, and return the result."""
+        self._u_prev = u
+        self._twist_prev = twist
         return MpcResult(
             u=u,
             twist_cmd=twist,
             status=status,
             solve_time_s=time.perf_counter() - t0,
             iterations=iterations,
-            du_sequence=self._no_du_sequence.copy(),
+            du_sequence=du,
         )
