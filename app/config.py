@@ -14,7 +14,9 @@ units come from each field's declaration (core.params).
 [mpc]        # core.mpc.MpcParams
 [safety]     # core.safety.SafetyParams
 [robot]      # core.kinematics.MecanumGeometry
-[hardware]   # app.devices.HardwareParams: Myo MACs, RPLIDAR baud / motor / mount, RoboClaw ...
+[hardware]   # app.devices.HardwareParams: Myo MACs, RPLIDAR baud / motor / mount, RoboClaw,
+             # the Cyton's gain ...
+[hardware.ros2]  # hardware.ros2.devices.Ros2Params: domain, namespace, cmd_vel_type, ...
 [gestures]   # core.gestures.GestureParams: the classifier's post-processing and command map
 ```
 
@@ -127,6 +129,8 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
     """Check and convert one TOML value to the field type `tp`."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in typing.get_args(tp):
+            return None  # TOML has no null; a recording's JSON config does (an unset key)
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         return _convert(value, args[0], where)
     if origin is tuple:

@@ -5,11 +5,18 @@ and serves until Ctrl-C (SIGINT) or SIGTERM, then stops the robot and exits 0. I
 browser itself.
 
 Real devices: `semg console --emg myo:/dev/ttyACM0 --gestures myo:/dev/ttyACM1 --lidar
-rplidar:/dev/ttyUSB0 --base roboclaw:/dev/ttyACM2` (each `sim` by default). Without --demo at
-least one real device is required; --demo means everything simulated and takes no device. EMG
-and gestures may each be real or simulated; the lidar and the base are both real or both
-simulated (app.devices.DeviceSelection). A device that cannot be opened is refused at start with
-one line naming it and its port (exit 2).
+rplidar:/dev/ttyUSB0 --base roboclaw:/dev/ttyACM2` (each `sim` by default; app.devices lists
+every driver: Myo, Cyton and LSL streams for EMG, RPLIDAR / RoboClaw and ROS 2 for the robot).
+Without --demo at least one real device is required. --demo means the robot and its world on
+the simulator: it takes no lidar or base, but EMG and gestures may come from a real source
+(`--demo --emg lsl --gestures lsl`: the demo world driven by an amplifier's stream). The lidar
+and the base are both real or both simulated (app.devices.DeviceSelection). A device that cannot
+be opened is refused at start with one line naming it and its port (exit 2).
+
+`--ros2-domain N` / `--ros2-namespace NS` override `[hardware.ros2]` for `--lidar ros2` /
+`--base ros2`; `--lsl-out` publishes the console's markers and state on LSL (app.lsl_out);
+`--gesture-model FILE` starts the classifier with a model from `semg gestures train` and the
+loop listening to it.
 """
 
 from __future__ import annotations
@@ -18,13 +25,15 @@ import argparse
 import signal
 import sys
 import threading
+from dataclasses import replace
 from types import FrameType
 
-from app.config import load_config
+from app.config import Config, load_config
 from app.console.app import LOCALHOST, ConsoleApp, ConsoleOptions
 from app.console.security import check_bind, check_token
 from app.devices import DeviceRole, DeviceSelection
 from app.errors import UserError
+from core.params import ParamError
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -35,10 +44,10 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         help="drive the built-in simulator with simulated EMG (no hardware needed)",
     )
     for role, example in (
-        (DeviceRole.EMG, "myo:/dev/ttyACM0"),
-        (DeviceRole.GESTURES, "myo:/dev/ttyACM1"),
-        (DeviceRole.LIDAR, "rplidar:/dev/ttyUSB0"),
-        (DeviceRole.BASE, "roboclaw:/dev/ttyACM2"),
+        (DeviceRole.EMG, "myo:/dev/ttyACM0, cyton:/dev/ttyUSB0, lsl, lsl:name=Trigno"),
+        (DeviceRole.GESTURES, "myo:/dev/ttyACM1, lsl"),
+        (DeviceRole.LIDAR, "rplidar:/dev/ttyUSB0, ros2, ros2:/front/scan"),
+        (DeviceRole.BASE, "roboclaw:/dev/ttyACM2, ros2, ros2:/cmd_vel,/odom"),
     ):
         p.add_argument(
             f"--{role.value}",
@@ -46,6 +55,30 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
             metavar="sim|DRIVER:PORT",
             help=f"the {role.value} device, e.g. {example} (default sim)",
         )
+    p.add_argument(
+        "--ros2-domain",
+        type=int,
+        default=None,
+        metavar="N",
+        help="DDS domain of --lidar/--base ros2 (default [hardware.ros2], ROS_DOMAIN_ID, 0)",
+    )
+    p.add_argument(
+        "--ros2-namespace",
+        default=None,
+        metavar="NS",
+        help="ROS namespace of the robot's relative topics (default [hardware.ros2])",
+    )
+    p.add_argument(
+        "--lsl-out",
+        action="store_true",
+        help="publish the console's markers and state as LSL streams (for LabRecorder)",
+    )
+    p.add_argument(
+        "--gesture-model",
+        default=None,
+        metavar="MODEL",
+        help="start the classifier with this model (semg gestures train) and listen to it",
+    )
     p.add_argument("--host", default=LOCALHOST, help=f"address to bind (default {LOCALHOST})")
     p.add_argument("--port", type=int, default=8080, help="port to serve on (default 8080)")
     p.add_argument(
@@ -97,18 +130,41 @@ def device_selection(args: argparse.Namespace) -> DeviceSelection:
     selection = DeviceSelection.parse(
         emg=args.emg, gestures=args.gestures, lidar=args.lidar, base=args.base
     )
-    if args.demo and not selection.all_simulated:
-        real = next(s for s in selection.specs().values() if not s.simulated)
+    if args.demo and not selection.world_simulated:
+        real = selection.lidar if not selection.lidar.simulated else selection.base
         raise UserError(
-            f"console: --demo runs everything on the simulator; drop --demo to use "
+            f"console: --demo runs the robot and its world on the simulator; drop --demo to use "
             f"--{real.role.value} {real}"
         )
     if not args.demo and selection.all_simulated:
         raise UserError(
-            "console: give --demo (the built-in simulator) or real devices "
-            "(--emg/--gestures myo:PORT, --lidar rplidar:PORT with --base roboclaw:PORT)"
+            "console: give --demo (the built-in simulator) or real devices (--emg myo:PORT | "
+            "cyton:PORT | lsl, --gestures myo:PORT | lsl, --lidar rplidar:PORT | ros2 with "
+            "--base roboclaw:PORT | ros2)"
         )
+    if args.ros2_domain is not None or args.ros2_namespace is not None:
+        roles = (selection.lidar, selection.base)
+        if not any(s.driver == "ros2" for s in roles):
+            flag = "--ros2-domain" if args.ros2_domain is not None else "--ros2-namespace"
+            raise UserError(f"console: {flag} is for --lidar ros2 / --base ros2")
     return selection
+
+
+def ros2_overrides(config: Config, args: argparse.Namespace) -> Config:
+    """The config with --ros2-domain / --ros2-namespace over its [hardware.ros2]."""
+    if args.ros2_domain is None and args.ros2_namespace is None:
+        return config
+    current = config.hardware.ros2
+    try:
+        ros2 = replace(
+            current,
+            domain_id=current.domain_id if args.ros2_domain is None else args.ros2_domain,
+            namespace=current.namespace if args.ros2_namespace is None else args.ros2_namespace,
+        )
+    except ParamError as err:
+        flag = {"domain_id": "--ros2-domain", "namespace": "--ros2-namespace"}.get(err.name)
+        raise UserError(f"console: {flag or err.name}: {err.problem}") from None
+    return replace(config, hardware=replace(config.hardware, ros2=ros2))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -117,9 +173,19 @@ def run(args: argparse.Namespace) -> int:
             raise UserError("console: --replay plays a recording; it cannot also --record")
         args.demo = True  # a replay drives no device: nothing else to choose
     devices = device_selection(args)
+    if args.replay is not None:
+        real = [s for s in devices.specs().values() if not s.simulated]
+        if real:
+            raise UserError(
+                f"console: --replay plays a recording; it takes no device (--{real[0].role.value} "
+                f"{real[0]})"
+            )
+        if args.lsl_out or args.gesture_model is not None:
+            flag = "--lsl-out" if args.lsl_out else "--gesture-model"
+            raise UserError(f"console: --replay plays a recording; it cannot also {flag}")
     warning = check_bind(args.host, allow_remote=args.allow_remote, port=args.port)
     token = check_token(args.token)
-    config = load_config(args.config)
+    config = ros2_overrides(load_config(args.config), args)
     try:
         options = ConsoleOptions(
             token=token,
@@ -133,6 +199,8 @@ def run(args: argparse.Namespace) -> int:
             devices=devices,
             record_dir=args.record,
             replay=args.replay,
+            lsl_out=args.lsl_out,
+            gesture_model=args.gesture_model,
         )
     except ValueError as err:
         raise UserError(f"console: {err}") from None

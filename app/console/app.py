@@ -27,6 +27,17 @@ page's Record button stops and starts it (app.console.session_panel).
 Replay (`ConsoleOptions.replay`, `semg console --replay FILE.mcap`): no rig and no devices; a
 `ReplayRunner` plays the recording through a fresh loop on the page, with play / pause / speed /
 seek. A seek swaps in a new replay runner, which the page redraws from like after a restart.
+
+ROS 2 (`--lidar ros2 --base ros2`): the console's state goes out on the robot's domain for
+RViz2 / Foxglove (hardware.ros2.publisher) from the page's refresh thread, once per frame drawn,
+never from the loop's thread; the health rows say what a ROS 2 source refused and why. On stop
+the loop commands zero, then the base publishes zero once more and the participant leaves.
+
+EMG from other amplifiers (`--emg lsl | cyton:PORT`, `--gestures lsl`): the recording's session
+says the stream's rate, units and labels (`devices.emg_stream`), so a replay feeds the same
+stream to a fresh loop. `--gesture-model FILE` installs a trained model on the loop's classifier
+at every (re)build and starts the loop listening to it; `--lsl-out` publishes every tick's
+state and markers on LSL (app.lsl_out) from the loop's thread, across resets.
 """
 
 from __future__ import annotations
@@ -34,6 +45,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import cast
@@ -50,16 +62,30 @@ from app.console.replay_runner import ReplayRunner, clamp_seek
 from app.console.runner import LoopRunner, RunnerParams, Snapshot
 from app.console.security import AccessControl, client_url
 from app.console.session_panel import RecordControls, ReplayControls
-from app.devices import DeviceSelection, LateClock, RealDevices, build_devices, open_devices
+from app.devices import (
+    DeviceSelection,
+    LateClock,
+    RealDevices,
+    build_devices,
+    health_details,
+    open_devices,
+)
 from app.errors import UserError
-from app.loop import ControlLoop, EStopAction
+from app.gesture_models import load_model
+from app.loop import ControlLoop, EStopAction, TickRecord
+from app.lsl_out import ConsoleLslOutlets
+from app.recording.codec import emg_stream_to_dict
 from app.recording.reader import Recording
 from app.recording.writer import SessionRecorder
 from app.run import scenario_config
 from app.scenario import Scenario, builtin_scenarios, load_scenario
 from app.simrig import SimRig, build_sim_rig
+from core.command import GestureSourceMode
+from core.gestures import LdaModel
 from hardware.classifier_source import ClassifierGestureSource
 from hardware.interfaces import EmgSource
+from hardware.ros2.publisher import CostmapArrays
+from hardware.stream_info import emg_stream_info
 
 log = logging.getLogger(__name__)
 
@@ -83,6 +109,8 @@ class ConsoleOptions:
     devices: DeviceSelection = field(default_factory=DeviceSelection)  # all sim = demo mode
     record_dir: str | None = None  # record every session into this folder
     replay: str | None = None  # play this recording instead of running a rig
+    lsl_out: bool = False  # the console's markers and state as LSL streams (app.lsl_out)
+    gesture_model: str | None = None  # a model file for the classifier (semg gestures train)
 
     def __post_init__(self) -> None:
         if not self.host.strip():
@@ -137,9 +165,12 @@ def build_backend(
     options: ConsoleOptions,
     effort: float,
     devices: RealDevices | None = None,
+    model: LdaModel | None = None,
 ) -> Backend:
     """rig -> (real drivers, opened) -> loop -> runner; `devices` given = already open drivers
-    (their clock is a LateClock, rebound here). Raises UserError if a driver cannot open."""
+    (their clock is a LateClock, rebound here); `model`: installed on the loop's classifier.
+    Raises UserError if a driver cannot open, the EMG stream does not fit the config or the
+    model; the drivers opened are closed again."""
     rig = build_sim_rig(scenario, seed=options.seed, config=config, autoplay=options.autoplay)
     if not options.autoplay:
         rig.set_effort(effort)
@@ -152,6 +183,7 @@ def build_backend(
                 hardware=config.hardware,
                 geometry=config.robot,
                 clock=clock,
+                gestures=config.gestures,
             )
             open_devices(devices)
     sources = rig.loop_sources()
@@ -167,6 +199,8 @@ def build_backend(
         sources["base"] = devices.base
     try:
         loop = ControlLoop(config, **sources)
+        if model is not None:
+            _install_model(loop, model)
         world_sim = devices.lidar is None and devices.base is None
         runner = LoopRunner(
             loop, rig=rig if world_sim else None, params=RunnerParams(period_s=config.loop.period_s)
@@ -176,6 +210,20 @@ def build_backend(
         raise
     clock.bind(runner.now_s)
     return Backend(label, scenario, config, rig, loop, runner, devices)
+
+
+def _install_model(loop: ControlLoop, model: LdaModel) -> None:
+    """`--gesture-model`: the model on the loop's classifier (UserError if none, or if the
+    model does not fit its stream: rate, units, channels)."""
+    classifier = next(
+        (s for s in loop.gesture_sources if isinstance(s, ClassifierGestureSource)), None
+    )
+    if classifier is None:
+        raise UserError("--gesture-model: this loop has no classifier (no gesture-arm EMG)")
+    try:
+        classifier.set_model(model)
+    except ValueError as err:
+        raise UserError(f"--gesture-model: {err}") from None
 
 
 def _real_arm_classifier(devices: RealDevices, config: Config) -> list[ClassifierGestureSource]:
@@ -213,6 +261,8 @@ class ConsoleApp:
         self.replay_controls: ReplayControls | None = None
         self.server: viser.ViserServer | None = None
         self.page: ConsolePage | None = None
+        self.lsl_out: ConsoleLslOutlets | None = None
+        self._model: LdaModel | None = None
         self.actions = ConsoleActions(
             lease=self.lease,
             runner=lambda: self.runner,
@@ -268,18 +318,31 @@ class ConsoleApp:
             return
         label = self.options.scenario
         scenario = load_scenario(label)
+        if self.options.gesture_model is not None:
+            self._model = load_model(Path(self.options.gesture_model))
+            loop_params = replace(self.config.loop, gesture_source=GestureSourceMode.CLASSIFIER)
+            self.config = replace(self.config, loop=loop_params)
         config = scenario_config(self.config, scenario, planner=None, variant=None)
         recorder = None
         if self.options.record_dir is not None:
             recorder = _session_recorder(self.options.record_dir)
         self._backend = build_backend(
-            label, scenario, config, options=self.options, effort=self.options.initial_effort
+            label,
+            scenario,
+            config,
+            options=self.options,
+            effort=self.options.initial_effort,
+            model=self._model,
         )
         try:
+            if self.options.lsl_out:
+                self.lsl_out = _open_lsl_out(lambda: self.backend.runner.now_s())
             server = self._serve()
         except UserError:
             self._backend.devices.close()
+            self._close_lsl_out()
             raise
+        self._backend.runner.tick_hook = self._tick_hook()
         self.server = server
 
         # registered before the page's own callback, so the lease knows the client's rights
@@ -297,6 +360,8 @@ class ConsoleApp:
             demo=DemoOptions(
                 scenarios=tuple(builtin_scenarios()), current=lambda: self.backend.label
             ),
+            health_details=lambda: health_details(self.backend.devices),
+            on_frame=self._publish_state,
         )
         if recorder is not None:
             self.record_controls = RecordControls(
@@ -320,10 +385,46 @@ class ConsoleApp:
                 f"cannot serve on {self.options.host}:{self.options.port}: {err.strerror}"
             ) from None
 
+    def _tick_hook(self) -> Callable[[TickRecord], None] | None:
+        return None if self.lsl_out is None else self.lsl_out.push
+
+    def _close_lsl_out(self) -> None:
+        if self.lsl_out is not None:
+            self.lsl_out.close()
+            self.lsl_out = None
+
+    def _publish_state(self, snap: Snapshot) -> None:
+        """The console's state on the ROS 2 domain (page thread; skipped during a rebuild)."""
+        if not self._restart_lock.acquire(blocking=False):
+            return
+        try:
+            backend = self._backend
+            ros2 = None if backend is None else backend.devices.ros2
+            state = None if ros2 is None else ros2.state
+            if backend is None or state is None or snap is not backend.runner.latest():
+                return
+            rec = snap.record
+            costmap = None
+            if snap.costmap is not None and state.wants_costmap(rec.t_s):
+                c = snap.costmap
+                costmap = CostmapArrays(c.costs, c.origin_xy_m, c.resolution_m)
+            state.publish(
+                rec,
+                safe_distance_m=snap.planner_params.safe_distance_m,
+                costmap=costmap,
+                details=health_details(backend.devices),
+            )
+        finally:
+            self._restart_lock.release()
+
     def _session(self) -> dict[str, object]:
-        """What a recording's session message says about the current backend."""
+        """What a recording's session message says about the current backend: the device
+        specs and the EMG stream (rate, units, labels) the loop reads."""
         b = self.backend
-        specs = {role.value: str(spec) for role, spec in self.options.devices.specs().items()}
+        specs: dict[str, object] = {
+            role.value: str(spec) for role, spec in self.options.devices.specs().items()
+        }
+        specs["emg_stream"] = emg_stream_to_dict(emg_stream_info(b.loop.emg))
         return {
             "config": b.config,
             "scenario": b.scenario,
@@ -422,7 +523,9 @@ class ConsoleApp:
             old.runner.stop()
             old.devices.close()
             try:
-                new = build_backend(label, scenario, config, options=self.options, effort=effort)
+                new = build_backend(
+                    label, scenario, config, options=self.options, effort=effort, model=self._model
+                )
             except UserError as err:
                 # The drivers did not come back: keep the old (stopped) backend on the page.
                 old.runner.log_event(f"{what} failed: {err}; the robot stays stopped")
@@ -430,6 +533,7 @@ class ConsoleApp:
             if estopped:
                 new.runner.post(EStopAction(client="E-STOP kept across the reset"))
             new.runner.log_event(what)
+            new.runner.tick_hook = self._tick_hook()
             self._backend = new
             if self.record_controls is not None:
                 self.record_controls.on_new_runner(old.runner, new.runner)
@@ -445,11 +549,23 @@ class ConsoleApp:
             self._replay.stop()
         if self._backend is not None:
             self._backend.runner.stop()
+            self._backend.runner.tick_hook = None
             self._backend.devices.close()
+        self._close_lsl_out()
         if self.record_controls is not None:
             self.record_controls.close()
         if self.server is not None:
             self.server.stop()
+
+
+def _open_lsl_out(loop_clock: Callable[[], float]) -> ConsoleLslOutlets:
+    """`--lsl-out`: the marker and state outlets, open (UserError if liblsl refuses)."""
+    outlets = ConsoleLslOutlets(loop_clock=loop_clock)
+    try:
+        outlets.open()
+    except (RuntimeError, OSError, ValueError) as err:
+        raise UserError(f"--lsl-out: cannot create the LSL outlets: {err}") from None
+    return outlets
 
 
 def _session_recorder(directory: str) -> SessionRecorder:

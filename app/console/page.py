@@ -17,7 +17,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 import numpy as np
 import viser
@@ -66,9 +66,16 @@ class ConsolePage:
         params: PageParams | None = None,
         demo: DemoOptions | None = None,
         clock: Callable[[], float] = time.monotonic,
+        health_details: Callable[[], Mapping[str, str]] | None = None,
+        on_frame: Callable[[Snapshot], None] | None = None,
     ) -> None:
+        """health_details: device name -> a line for its health row (what a ROS 2 source refused,
+        an LSL stream's losses); on_frame: called on the UI thread with each new snapshot drawn
+        (the ROS 2 state publisher), so its work stays off the loop's thread."""
         self.server = server
         self._runner = runner
+        self._health_details = health_details
+        self._on_frame = on_frame
         self.params = params if params is not None else PageParams()
         self._clock = clock
         self._stop = threading.Event()
@@ -148,6 +155,11 @@ class ConsolePage:
         with self.server.atomic():
             self.scene.render(snap, runner, slow=slow)
             self._render_panel(snap, runner, slow=slow)
+        if self._on_frame is not None:
+            try:
+                self._on_frame(snap)
+            except Exception:
+                log.exception("frame hook failed")
         self._frames += 1
         self._frame_times.append(self._clock())
         return True
@@ -161,7 +173,8 @@ class ConsolePage:
         self._stiffness_html.content = panel.stiffness_html(rec)
         self._gesture_html.content = panel.gesture_html(rec.last_gesture, rec.last_gesture_origin)
         self._robot_html.content = panel.robot_html(rec)
-        self._health_html.content = panel.health_html(rec.health)
+        details = self._health_details() if self._health_details is not None else None
+        self._health_html.content = panel.health_html(rec.health, details)
         new_events = runner.events_since(self._last_event_seq)
         if new_events:
             self._last_event_seq = new_events[-1].seq

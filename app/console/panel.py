@@ -9,7 +9,7 @@ from __future__ import annotations
 import enum
 import html
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 from app.loop import SourceHealth, TickRecord
 from core.command import Command
@@ -146,20 +146,28 @@ def _age_text(age_s: float) -> str:
     return f"{age_s * 1e3:.0f} ms" if age_s < 10.0 else f"{age_s:.0f} s"
 
 
-def health_html(health: Sequence[SourceHealth]) -> str:
+def health_html(health: Sequence[SourceHealth], details: Mapping[str, str] | None = None) -> str:
+    """The source table; details: device name -> a line under its row (why a ROS 2 source
+    refused messages, an LSL stream's lost samples), also in the row's data-detail."""
     rows = []
     for role, h in zip(HEALTH_ROLES, health, strict=False):
         colour = STALE_COLOUR if h.stale else FRESH_COLOUR
         state = "STALE" if h.stale else "ok"
         weight = 700 if h.stale else 400
+        detail = (details or {}).get(h.name, "")
         rows.append(
             f'<tr id="semg-health-{role.lower()}" data-stale="{int(h.stale)}" '
             f'data-age="{h.age_s:.6g}" style="color:{colour};font-weight:{weight}" '
-            f'data-name="{html.escape(h.name)}">'
+            f'data-name="{html.escape(h.name)}" data-detail="{html.escape(detail)}">'
             f"<td>{role}</td><td>{html.escape(_kind_text(h.name))}</td>"
             f"<td>{_age_text(h.age_s)}</td>"
             f"<td>{state}</td></tr>"
         )
+        if detail:
+            rows.append(
+                f'<tr id="semg-health-{role.lower()}-detail" style="color:#495057;'
+                f'font-size:0.85em"><td></td><td colspan="3">{html.escape(detail)}</td></tr>'
+            )
     return (
         '<table id="semg-health" style="width:100%;font-size:0.9em">'
         "<tr><th align=left>source</th><th align=left>kind</th><th align=left>age</th>"

@@ -94,7 +94,7 @@ class ReplayRunner(LoopRunner):
             raise ValueError(f"speed: expected one of {SPEEDS}, got {speed}")
         self.recording = recording
         self.config = config if config is not None else recording.config
-        self._deck = ReplayDeck(recording.inputs)
+        self._deck = ReplayDeck(recording.inputs, emg_stream=recording.emg_stream)
         self._deck.open()
         loop = ControlLoop(self.config, **self._deck.loop_sources())  # type: ignore[arg-type]
         times = recording.times_s

@@ -231,6 +231,9 @@ class LoopRunner:
         self.priority = "not started"  # what raise_thread_priority granted the loop thread
         # Set by the console when recording (`SessionRecorder`): written after each publish.
         self.recorder: TickSink | None = None
+        # Set by the console for its own streams (`--lsl-out`): called with every tick's record
+        # after the recorder, on the loop thread; it must be quick and never block.
+        self.tick_hook: Callable[[TickRecord], None] | None = None
 
     # -- clock ------------------------------------------------------------------------------
 
@@ -339,6 +342,12 @@ class LoopRunner:
                 )
             except Exception:  # the recorder reports its own errors; never the loop's problem
                 log.exception("recording a tick failed")
+        hook = self.tick_hook
+        if hook is not None:
+            try:
+                hook(record)
+            except Exception:  # an output stream's failure is never the loop's problem
+                log.exception("tick hook failed")
         return snapshot
 
     def _on_failure(self, err: Exception, t_s: float) -> None:

@@ -375,11 +375,14 @@ class LiveExtras:
 
     last_sample_s: the devices' last_sample_s() at the health check, keyed emg / scan / base.
     mpc_u: (3,) the applied MPC control u(k). clearance_m: the simulator's true clearance.
+    header_stamps: "scan" / "odom" -> the (receive_s, header_stamp_s, frame_id) of the ROS 2
+    messages that arrived since the previous tick (sources that have header stamps only).
     """
 
     last_sample_s: Mapping[str, float | None] | None = None
     mpc_u: tuple[float, float, float] | None = None
     clearance_m: float | None = None
+    header_stamps: Mapping[str, Sequence[tuple[float, float, str]]] | None = None
 
 
 def mpc_inputs(rec: TickRecord) -> tuple[list[float], Twist2D]:
@@ -538,6 +541,13 @@ def encode_tick(
                 },
             )
         )
+    if extras.header_stamps:
+        msg: Message = {"timestamp": ts, "tick": k}
+        for key, stamps in extras.header_stamps.items():
+            msg[key] = [
+                {"receive_s": num(r), "header_stamp_s": num(h), "frame_id": f} for r, h, f in stamps
+            ]
+        out.append((S.HEADER_STAMPS, msg))
     last = extras.last_sample_s or {}
     out.append(
         (

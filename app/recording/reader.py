@@ -136,6 +136,7 @@ class Recording:
     grids: list[GridFrame]
     statuses: list[ReadStatus]
     topic_counts: dict[str, int] = field(default_factory=dict)
+    header_stamps: list[dict[str, Any]] = field(default_factory=list)  # /header_stamps messages
     _times: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     # -- loading ------------------------------------------------------------------------------
@@ -151,6 +152,7 @@ class Recording:
         inputs: list[TickInputs] = []
         clearance: list[float | None] = []
         grids: list[GridFrame] = []
+        stamps: list[dict[str, Any]] = []
         statuses: list[ReadStatus] = []
         counts: dict[str, int] = {}
         for p in paths:
@@ -168,6 +170,9 @@ class Recording:
                     grids.append(decode_grid(data))
                     continue
                 if topic == S.LOG:
+                    continue
+                if topic == S.HEADER_STAMPS:
+                    stamps.append(data)
                     continue
                 tick = data.get("tick")
                 if not isinstance(tick, int):
@@ -197,6 +202,7 @@ class Recording:
             grids=grids,
             statuses=statuses,
             topic_counts=counts,
+            header_stamps=stamps,
         )
         out._times = np.array([r.t_s for r in records], dtype=np.float64)
         return out

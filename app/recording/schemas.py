@@ -21,6 +21,7 @@ with the scan, the poses, the costmap and the log drawn without configuration:
 | /tf               | foxglove.FrameTransform | every tick  | world -> base_link                   |
 | /costmap          | foxglove.Grid         | reduced rate  | costmap_2d costs, uint8              |
 | /log              | foxglove.Log          | on events     | the loop's event lines               |
+| /header_stamps    | semg.HeaderStamps     | ticks w/ msgs | ROS 2 messages' header stamps        |
 | /semg/tick        | semg.Tick             | every tick    | clock, exact poses, health; LAST     |
 
 Every per-tick message carries `tick` (the loop's tick counter). `/semg/tick` is written last
@@ -66,6 +67,7 @@ REFERENCE_POSE: Final = "/reference/pose"
 TF: Final = "/tf"
 COSTMAP: Final = "/costmap"
 LOG: Final = "/log"
+HEADER_STAMPS: Final = "/header_stamps"
 TICK: Final = "/semg/tick"
 
 # Foxglove enumerations used here
@@ -301,6 +303,22 @@ BASE_CMD_SCHEMA = _schema(
     stop_reasons=_arr(_STR),
     estopped=_BOOL,
 )
+_STAMPS = _arr(
+    _obj(
+        receive_s={"type": "number", "description": "arrival on the loop clock (s)"},
+        header_stamp_s={"type": "number", "description": "the message's header stamp (s)"},
+        frame_id=_STR,
+    )
+)
+HEADER_STAMPS_SCHEMA = _schema(
+    "semg.HeaderStamps",
+    "The header stamps (the robot's ROS time) and frames of the ROS 2 messages that arrived "
+    "since the previous tick, with their arrival on the loop clock (which decides staleness)",
+    timestamp=_TIME,
+    tick=_TICK,
+    scan=_STAMPS,
+    odom=_STAMPS,
+)
 TICK_SCHEMA = _schema(
     "semg.Tick",
     "One control tick: the loop clock, exact poses, source health; written last in the tick",
@@ -335,6 +353,7 @@ TOPIC_SCHEMAS: Final[Mapping[str, dict[str, Any]]] = types.MappingProxyType(
         TF: FRAME_TRANSFORM,
         COSTMAP: GRID,
         LOG: LOG_SCHEMA,
+        HEADER_STAMPS: HEADER_STAMPS_SCHEMA,
         TICK: TICK_SCHEMA,
     }
 )

@@ -115,11 +115,45 @@ def part_path(path: Path, part: int) -> Path:
     return path if part == 0 else path.with_name(f"{path.stem}-{part:03d}{path.suffix}")
 
 
-def live_extras(loop: Any, rec: TickRecord, clearance_m: float | None) -> LiveExtras:
+class HeaderStampCursor:
+    """The header stamps of the ROS 2 messages that arrived since the previous tick recorded.
+
+    Sources with a `stamps()` method (hardware.ros2's lidar and base) keep their latest
+    messages' arrival times and header stamps; each call returns the ones newer than what the
+    previous call returned, keyed "scan" / "odom"."""
+
+    def __init__(self) -> None:
+        self._last: dict[str, float] = {}
+
+    def new_stamps(self, loop: Any) -> dict[str, list[tuple[float, float, str]]]:
+        out: dict[str, list[tuple[float, float, str]]] = {}
+        for key, device in (("scan", loop.scans), ("odom", loop.base)):
+            stamps = getattr(device, "stamps", None)
+            if not callable(stamps):
+                continue
+            last = self._last.get(key, -math.inf)
+            fresh = [
+                (float(s.receive_s), float(s.header_stamp_s), str(s.frame_id))
+                for s in stamps()
+                if s.receive_s > last
+            ]
+            if fresh:
+                self._last[key] = fresh[-1][0]
+                out[key] = fresh
+        return out
+
+
+def live_extras(
+    loop: Any,
+    rec: TickRecord,
+    clearance_m: float | None,
+    stamps: HeaderStampCursor | None = None,
+) -> LiveExtras:
     """Read, on the loop's thread right after `loop.tick`, what the record does not carry.
 
     The devices' last_sample_s() have not changed since the tick's health check unless a device
     moves its stamp on write; then the value implied by the recorded age is kept instead.
+    stamps: the recorder's cursor over the ROS 2 sources' header stamps.
     """
     if loop is None:
         return LiveExtras(clearance_m=clearance_m)
@@ -139,6 +173,7 @@ def live_extras(loop: Any, rec: TickRecord, clearance_m: float | None) -> LiveEx
         last_sample_s=last,
         mpc_u=(u[0], u[1], u[2]) if len(u) == 3 else None,
         clearance_m=clearance_m,
+        header_stamps=None if stamps is None else stamps.new_stamps(loop),
     )
 
 
@@ -173,6 +208,7 @@ class McapRecorder:
         self._part = 0
         self._last_flush_t: float | None = None
         self._next_costmap_t = -math.inf
+        self.stamps = HeaderStampCursor()
         self.paths: list[Path] = []
         self.n_ticks = 0
         self.error: str | None = None
@@ -226,7 +262,7 @@ class McapRecorder:
         """Record one tick; `loop` (the ControlLoop) adds what only the live loop knows."""
         if self._writer is None:
             return
-        extras = live_extras(loop, rec, clearance_m)
+        extras = live_extras(loop, rec, clearance_m, self.stamps)
         self.write_prepared(rec, extras, self._costmap_due(rec.t_s, loop))
 
     def close(self) -> None:
@@ -422,7 +458,8 @@ class ThreadedRecorder:
         """Called on the loop's thread: snapshot and enqueue, never block, never raise."""
         if self._thread is None or not self.inner.recording:
             return
-        item = (rec, live_extras(loop, rec, clearance_m), self.inner._costmap_due(rec.t_s, loop))
+        extras = live_extras(loop, rec, clearance_m, self.inner.stamps)
+        item = (rec, extras, self.inner._costmap_due(rec.t_s, loop))
         try:
             self._queue.put_nowait(item)
         except queue.Full:

@@ -5,11 +5,11 @@ participant. Nothing here touches the network: `Ros2Devices.open()` does.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from core.params import ParamError, check_params, param
 from hardware.ros2 import names
 from hardware.ros2.codec import Mount2D
 from hardware.ros2.driver import (
@@ -28,27 +28,28 @@ from hardware.ros2.publisher import StatePublisher, StatePublisherParams
 
 @dataclass(frozen=True, slots=True)
 class Ros2Params:
-    """Config section `[hardware.ros2]`. domain_id None: ROS_DOMAIN_ID (else 0); namespace
-    resolves the relative topic names; the mount is used until /tf_static gives one."""
+    """Config section `[hardware.ros2]`. The mount is used until /tf_static gives one."""
 
-    domain_id: int | None = None
-    namespace: str = ""
-    cmd_vel_type: CmdVelType = CmdVelType.TWIST
-    base_frame: str = DEFAULT_BASE_FRAME
-    use_tf_static: bool = True
-    publish_state: bool = True  # /semg/ topics and /diagnostics for RViz2 / Foxglove
-    costmap_period_s: float = 0.5
+    domain_id: int | None = param(
+        None, ge=0, le=names.MAX_DOMAIN_ID, doc="DDS domain; unset: ROS_DOMAIN_ID, else 0"
+    )
+    namespace: str = param("", doc="resolves the relative topic names (scan, odom, cmd_vel)")
+    cmd_vel_type: CmdVelType = param(CmdVelType.TWIST, doc="what the base controller listens to")
+    base_frame: str = param(DEFAULT_BASE_FRAME, doc="the robot's frame (tf, TwistStamped)")
+    use_tf_static: bool = param(True, doc="the laser's mount from /tf_static when published")
+    publish_state: bool = param(True, doc="/semg/ topics and /diagnostics for RViz2 / Foxglove")
+    costmap_period_s: float = param(
+        0.5, ge=0.05, le=60.0, unit="s", doc="/semg/costmap at most this often"
+    )
 
     def __post_init__(self) -> None:
-        if self.domain_id is not None:
-            names.domain_id(self.domain_id)  # raises Ros2NameError naming the value
-        names.normalize_namespace(self.namespace)
+        check_params(self)
+        try:
+            names.normalize_namespace(self.namespace)
+        except Ros2NameError as err:
+            raise ParamError("namespace", f"{err}") from None
         if not self.base_frame.strip():
-            raise ValueError("base_frame: must not be empty")
-        if not (math.isfinite(self.costmap_period_s) and 0.05 <= self.costmap_period_s <= 60):
-            raise ValueError(
-                f"costmap_period_s: expected 0.05 .. 60 s, got {self.costmap_period_s}"
-            )
+            raise ParamError("base_frame", "expected a frame name, got an empty string")
 
 
 def lidar_topic(port: str | None) -> str:
