@@ -180,7 +180,9 @@ def _check_network_spec(spec: DeviceSpec, text: str) -> None:
         else:
             ros2.base_topics(spec.port)
     except ValueError as err:  # Ros2NameError is one
-        raise UserError(f"--{spec.role.value} {text}: {err}") from None
+        raise UserError(
+            f"--{spec.role.value} {text}: {str(err).removeprefix(text + ': ')}"
+        ) from None
 
 
 def check_port(spec: DeviceSpec) -> None:

@@ -77,8 +77,10 @@ def summary(status: TwinStatus) -> dict[str, Any]:
     }
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+def build_parser(
+    parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser,
+) -> argparse.ArgumentParser:
+    parser = parser_class(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="l_shape", help="built-in name or a .toml path")
     parser.add_argument("--domain", type=int, default=None, help="DDS domain (ROS_DOMAIN_ID)")
     parser.add_argument("--namespace", default="", help="ROS namespace of the robot's topics")
@@ -143,11 +145,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(
+    argv: Sequence[str] | None = None,
+    *,
+    parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser,
+) -> int:
     """The `semg emulate ros2` entry point: returns the exit code (2 with one line on stderr
-    for bad input)."""
+    for bad input; with the command line's parser_class bad flags are one line too)."""
     try:
-        return run(build_parser().parse_args(argv))
+        return run(build_parser(parser_class).parse_args(argv))
     except UserError as err:
         print(f"semg: {err}", file=sys.stderr)
         return err.exit_code

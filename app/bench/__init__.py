@@ -26,6 +26,9 @@ variants give the same answers).
    output); and `write_profile`, a cProfile (pstats) of one headless `l_shape` run.
 8. `hardware`: decoder throughput, scan-to-command latency and driver CPU against the
    emulators (also `python -m app.bench.hardware`).
+9. `network`: ROS 2 over DDS (`ros2`: /scan arrival -> /cmd_vel, CPU of the DDS path; loopback
+   only) and the EMG sources (`emg_sources`: the Cyton decoder's throughput, and the LSL path's
+   latency and CPU, measured only inside tests/netns.sh's private network namespace).
 
 `run.run_bench` runs the sections in order into one dictionary (the `--json` object);
 `report.print_report` prints it as markdown tables; `stats` holds the summaries they share.

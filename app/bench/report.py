@@ -236,8 +236,67 @@ def print_report(r: dict[str, Any]) -> None:
                 f"{_fmt(row['ui_frames_per_s'])} | {_fmt(row['tick_p99_ms'], '.2f')} | "
                 f"{_fmt(row['free_ticks_per_s'], '.0f')} | {row['client_errors']} |"
             )
+    if "ros2" in r:
+        _print_ros2(r["ros2"])
+    if "emg_sources" in r:
+        _print_emg_sources(r["emg_sources"])
     if "bench_wall_s" in r:
         print(f"\n(bench wall time {r['bench_wall_s']:.0f} s)")
+
+
+def _print_ros2(n: dict[str, Any]) -> None:
+    print()
+    print("ROS 2 over DDS (the robot twin in another process; Cyclone DDS on loopback only)")
+    print()
+    print("| measurement | median | p99 | target | |")
+    print("|---|---|---|---|---|")
+    print(
+        f"| /scan arrival -> /cmd_vel published, {n['scans']} scans of 2,000 beams (ms) | "
+        f"{_fmt(n['arrival_to_cmd_vel_ms_median'], '.2f')} | "
+        f"{_fmt(n['arrival_to_cmd_vel_ms_p99'], '.2f')} | <= 5 | "
+        f"{_mark(n['arrival_to_cmd_vel_ms_median'], 5.0)} |"
+    )
+    print(
+        f"| /scan written by the twin -> arrival (ms) | {_fmt(n['wire_ms_median'], '.2f')} | "
+        f"{_fmt(n['wire_ms_p99'], '.2f')} | | |"
+    )
+    print(
+        f"| CPU of the DDS path, {_fmt(n['cpu_scan_hz'])} Hz scans + {_fmt(n['cpu_odom_hz'])} Hz "
+        f"odometry + 20 Hz commands (% of a core) | {_fmt(n['cpu_percent'])} | | <= 5 | "
+        f"{_mark(n['cpu_percent'], 5.0)} |"
+    )
+    print(
+        f"| decode + convert / encode one 2,000-beam LaserScan (us) | "
+        f"{_fmt(n['decode_2000_beams_us'], '.0f')} / {_fmt(n['encode_2000_beams_us'], '.0f')} "
+        "| | | |"
+    )
+
+
+def _print_emg_sources(e: dict[str, Any]) -> None:
+    cy = e["cyton_decoder"]
+    print()
+    print("EMG sources")
+    print()
+    print("| measurement | median | p99 | target | |")
+    print("|---|---|---|---|---|")
+    print(
+        f"| Cyton decoder, 25-packet feeds (packets/s; MB/s) | {cy['packets_per_s'] / 1e3:.0f} k; "
+        f"{_fmt(cy['mb_per_s'])} MB/s | | | |"
+    )
+    lsl = e.get("lsl")
+    if lsl is None:
+        print(f"| LSL (2,000 Hz x 16 channels) | {e.get('lsl_skipped', 'skipped')} | | | |")
+        return
+    print(
+        f"| LSL sample pushed -> stiffness updated, 2,000 Hz x 16 ch (ms) | "
+        f"{_fmt(lsl['push_to_stiffness_ms_median'], '.2f')} | "
+        f"{_fmt(lsl['push_to_stiffness_ms_p99'], '.2f')} | | |"
+    )
+    print(
+        f"| CPU of the EMG path (inlet + stiffness, 20 Hz ticks; % of a core) | "
+        f"{_fmt(lsl['emg_path_cpu_percent_of_core'], '.2f')} | | <= 3 | "
+        f"{_mark(lsl['emg_path_cpu_percent_of_core'], 3.0)} |"
+    )
 
 
 def json_safe(value: Any) -> Any:

@@ -13,6 +13,7 @@ from app.bench.console import bench_console
 from app.bench.emg import bench_emg
 from app.bench.hardware import hardware_benchmarks
 from app.bench.mpc import bench_mpc, bench_mpc_variants
+from app.bench.network import bench_emg_sources, bench_ros2
 from app.bench.report import TARGETS
 from app.bench.scaling import bench_scaling
 from app.bench.simulator import bench_realtime, bench_simulator
@@ -111,6 +112,11 @@ def run_bench(*, quick: bool, hardware: bool = True, progress: bool = True) -> d
         say("hardware")
         with contextlib.redirect_stdout(sys.stderr):  # its table: stdout holds the report
             r["hardware"] = dict(hardware_benchmarks(quick))
+        say("ROS 2 over DDS (loopback only)")
+        with contextlib.redirect_stdout(sys.stderr):
+            r["ros2"] = bench_ros2(quick=quick)
+        say("EMG sources (Cyton decoder, LSL)")
+        r["emg_sources"] = bench_emg_sources(quick=quick)
     say("")
     r["section_wall_s"] = sections
     r["bench_wall_s"] = time.perf_counter() - t_start

@@ -21,7 +21,6 @@ its parser with `set_defaults(func=run)`; `run(args) -> int` returns the exit co
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import os
 import sys
@@ -29,6 +28,7 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from app.cli import bench, console, gestures, hardware, replay, report, run, soak
+from app.cli.parser import OneLineParser
 from app.errors import UserError
 
 _SUBCOMMANDS: tuple[ModuleType, ...] = (
@@ -49,14 +49,9 @@ DESCRIPTION = (
 )
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise UserError(f"{self.prog}: {message}")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="semg", description=DESCRIPTION)
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog="semg", description=DESCRIPTION)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     for module in _SUBCOMMANDS:
         module.add_parser(sub)
     return parser

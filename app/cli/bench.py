@@ -29,7 +29,9 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         help="write a cProfile of a headless l_shape run to FILE (python -m pstats FILE) and exit",
     )
     p.add_argument(
-        "--no-hardware", action="store_true", help="skip the hardware section (app.bench.hardware)"
+        "--no-hardware",
+        action="store_true",
+        help="skip the device sections (drivers, ROS 2, EMG sources)",
     )
     p.set_defaults(func=run)
 

@@ -1,12 +1,17 @@
-"""`semg emulate` and `semg devices`: the device emulators on ptys, and the serial ports here.
+"""`semg emulate` and `semg devices`: the device emulators, and the devices seen from here.
 
-`semg emulate myo|rplidar|roboclaw [ARGS]` runs one emulator (its own flags follow the name);
-`semg emulate all [--scenario NAME]` runs the four joined by one world (hardware.hil): the
-RoboClaw's wheel speeds move the robot the RPLIDAR sees from. Each prints the pty paths and
+`semg emulate myo|rplidar|roboclaw|cyton [ARGS]` runs one emulator on a new pty (its own flags
+follow the name); `semg emulate all [--scenario NAME]` runs the four serial ones joined by one
+world (hardware.hil): the RoboClaw's wheel speeds move the robot the RPLIDAR sees from.
+`semg emulate lsl [--csv FILE] [--rate HZ] [--channels N]` is an amplifier's EMG outlet on Lab
+Streaming Layer (hardware.lsl.emulator); `semg emulate ros2 [--scenario NAME] [--domain N]` is a
+scenario's world as a ROS 2 robot on a DDS domain (app.ros2_twin). Each prints where it is and
 serves until Ctrl-C.
 
-`semg devices [--probe]` lists the serial ports with what each looks like by USB id; `--probe`
-asks each device that looks like one of ours for its identity.
+`semg devices` lists the serial ports with what each looks like by USB id. Discovery on the
+network happens only when asked: `--ros2` listens to the DDS domain for 2 s and lists the ROS 2
+participants and topics seen, `--lsl` lists the LSL streams visible within 1 s, and `--probe`
+does both and asks each serial device that looks like one of ours for its identity.
 """
 
 from __future__ import annotations
@@ -19,15 +24,26 @@ from typing import Any
 
 from serial.tools import list_ports
 
+from app import ros2_twin
+from app.cli.parser import OneLineParser
+from app.errors import UserError
 from app.scenario import load_scenario, to_world
 from core.types import Pose2D
+from hardware.cyton.emulator import main as cyton_main
 from hardware.hil import start_hil
+from hardware.lsl.emulator import main as lsl_main
+from hardware.lsl.streams import list_streams
 from hardware.myo.driver import MyoDriver, MyoRole
 from hardware.myo.emulator import main as myo_main
 from hardware.roboclaw.driver import RoboClawBase
 from hardware.roboclaw.emulator import main as roboclaw_main
+from hardware.ros2.names import Ros2NameError
+from hardware.ros2.participant import GraphSnapshot, Ros2Error, describe, probe
 from hardware.rplidar.driver import RplidarDriver
 from hardware.rplidar.emulator import main as rplidar_main
+
+ROS2_LISTEN_S = 2.0  # DDS discovery: participants announce themselves within a second or two
+LSL_WAIT_S = 1.0
 
 # USB vendor:product ids seen on the devices (pyserial's list_ports reports them).
 BLED112_USB_ID = (0x2458, 0x0001)  # Silicon Labs (Bluegiga) BLED112 dongle
@@ -51,6 +67,12 @@ def _emulator_main(name: str) -> Callable[[list[str]], int]:
         return myo_main
     if name == "rplidar":
         return rplidar_main
+    if name == "cyton":
+        return lambda argv: cyton_main(argv, parser_class=OneLineParser)
+    if name == "lsl":
+        return lambda argv: lsl_main(argv, parser_class=OneLineParser)
+    if name == "ros2":
+        return lambda argv: ros2_twin.main(argv, parser_class=OneLineParser)
     return roboclaw_main
 
 
@@ -115,7 +137,7 @@ def _probe(device: str, kind: str) -> str:
     return ""
 
 
-def run_devices(args: argparse.Namespace) -> int:
+def _serial_rows(probe_ports: bool) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
     for port in sorted(list_ports.comports(), key=lambda p: p.device):
         kind = classify_port(port.vid, port.pid)
@@ -125,29 +147,106 @@ def run_devices(args: argparse.Namespace) -> int:
             "description": port.description,
             "looks_like": kind,
         }
-        if args.probe and kind != "unknown":
+        if probe_ports and kind != "unknown":
             row["identity"] = _probe(port.device, kind)
         rows.append(row)
+    return rows
+
+
+def _ros2_rows(snapshot: GraphSnapshot) -> list[dict[str, Any]]:
+    """One row per ROS topic seen (types, publishers, subscribers), then per participant."""
+    rows: list[dict[str, Any]] = []
+    for topic, types in sorted(snapshot.topics().items()):
+        pubs = sum(1 for p in snapshot.publications if p.topic == topic)
+        subs = sum(1 for p in snapshot.subscriptions if p.topic == topic)
+        rows.append(
+            {
+                "device": f"ros2:{topic}",
+                "usb_id": "",
+                "description": f"{pubs} publisher(s), {subs} subscriber(s)",
+                "looks_like": "ROS 2 topic " + ", ".join(sorted(types)),
+                "domain_id": snapshot.domain_id,
+            }
+        )
+    for part in snapshot.participants:
+        rows.append(
+            {
+                "device": f"ros2-participant:{part.key}",
+                "usb_id": "",
+                "description": f"{part.process} pid {part.pid} on {part.host}".strip(),
+                "looks_like": "ROS 2 / DDS participant",
+                "domain_id": snapshot.domain_id,
+            }
+        )
+    return rows
+
+
+def run_devices(args: argparse.Namespace) -> int:
+    if args.ros2_domain is not None and not (args.probe or args.ros2):
+        raise UserError("devices: --ros2-domain is for --ros2 (or --probe)")
+    rows = _serial_rows(args.probe)
+    lines: list[str] = []
+    if not rows:
+        lines.append("no serial ports found")
+    for r in rows:
+        extra = f"  {r['identity']}" if "identity" in r else ""
+        lines.append(
+            f"{r['device']:<16} {r['usb_id']:<10} {r['looks_like']:<42} {r['description']}{extra}"
+        )
+    if args.probe or args.ros2:
+        try:
+            snapshot = probe(domain_id=args.ros2_domain, listen_s=ROS2_LISTEN_S)
+        except Ros2NameError as err:
+            raise UserError(f"devices: {err}") from None
+        except Ros2Error as err:
+            lines.append(f"ROS 2: {err}")
+        else:
+            rows += _ros2_rows(snapshot)
+            lines += describe(snapshot)
+    if args.probe or args.lsl:
+        streams = list_streams(LSL_WAIT_S)
+        lines.append(f"LSL: {len(streams)} stream(s)")
+        for st in streams:
+            lines.append(f"  {st.describe()}")
+            rows.append(
+                {
+                    "device": f"lsl:name={st.name}",
+                    "usb_id": "",
+                    "description": st.describe(),
+                    "looks_like": f"LSL stream (type {st.type})",
+                    "channels": st.channel_count,
+                    "nominal_srate_hz": st.nominal_srate_hz,
+                    "source_id": st.source_id,
+                }
+            )
     if args.json:
         print(json.dumps(rows))
         return 0
-    if not rows:
-        print("no serial ports found")
-    for r in rows:
-        extra = f"  {r['identity']}" if "identity" in r else ""
-        print(
-            f"{r['device']:<16} {r['usb_id']:<10} {r['looks_like']:<42} {r['description']}{extra}"
-        )
+    for line in lines:
+        print(line)
     return 0
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     e = sub.add_parser("emulate", help="run a device emulator on a new pty")
-    e.add_argument("device", choices=["myo", "rplidar", "roboclaw", "all"])
+    e.add_argument("device", choices=["myo", "rplidar", "roboclaw", "cyton", "lsl", "ros2", "all"])
     e.add_argument("--scenario", default="l_shape", help="(all) the world the devices live in")
     e.add_argument("rest", nargs=argparse.REMAINDER, help="the emulator's own flags")
     e.set_defaults(func=run_emulate)
-    d = sub.add_parser("devices", help="list serial ports and what they look like")
-    d.add_argument("--probe", action="store_true", help="ask each known device for its identity")
+    d = sub.add_parser(
+        "devices", help="list serial ports (and, when asked, ROS 2 topics and LSL streams)"
+    )
+    d.add_argument(
+        "--probe",
+        action="store_true",
+        help="ask each known serial device for its identity; also --ros2 and --lsl",
+    )
+    d.add_argument(
+        "--ros2", action="store_true", help="list the ROS 2 participants and topics (DDS, 2 s)"
+    )
+    d.add_argument(
+        "--ros2-domain", type=int, default=None, metavar="N", help="default ROS_DOMAIN_ID, else 0"
+    )
+    d.add_argument("--lsl", action="store_true", help="list the LSL streams visible (1 s)")
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=run_devices)

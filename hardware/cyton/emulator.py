@@ -285,9 +285,14 @@ class CytonEmulator:
             self.sent_counts.append(counts[keep])
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """`semg emulate cyton`: start an emulator, print its path, serve until Ctrl-C."""
-    parser = argparse.ArgumentParser(prog="semg emulate cyton", description=__doc__)
+def main(
+    argv: Sequence[str] | None = None,
+    *,
+    parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser,
+) -> int:
+    """`semg emulate cyton`: start an emulator, print its path, serve until Ctrl-C. parser_class:
+    the command line's parser (its error() decides how bad flags are reported)."""
+    parser = parser_class(prog="semg emulate cyton", description=__doc__)
     parser.add_argument("--csv", type=Path, default=None, help="raw Myo counts (200 Hz) to play")
     parser.add_argument(
         "--volts-per-count",

@@ -255,9 +255,14 @@ def provider_from_csv(
     return LoopingSamples(values), int(data.shape[1]), integer
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """`semg emulate lsl`: an EMG outlet until Ctrl-C."""
-    parser = argparse.ArgumentParser(prog="semg emulate lsl", description=__doc__)
+def main(
+    argv: Sequence[str] | None = None,
+    *,
+    parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser,
+) -> int:
+    """`semg emulate lsl`: an EMG outlet until Ctrl-C. parser_class: the command line's parser
+    (its error() decides how bad flags are reported)."""
+    parser = parser_class(prog="semg emulate lsl", description=__doc__)
     parser.add_argument("--csv", type=Path, default=None, help="samples to play (no header)")
     parser.add_argument(
         "--csv-rate", type=float, default=200.0, help="the CSV's sample rate (default 200)"
