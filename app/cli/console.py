@@ -167,7 +167,9 @@ def ros2_overrides(config: Config, args: argparse.Namespace) -> Config:
     return replace(config, hardware=replace(config.hardware, ros2=ros2))
 
 
-def run(args: argparse.Namespace) -> int:
+def console_app(args: argparse.Namespace) -> ConsoleApp:
+    """The console the flags ask for, not started (UserError for bad input); prints the bind
+    warning when serving beyond loopback."""
     if args.replay is not None:
         if args.record is not None:
             raise UserError("console: --replay plays a recording; it cannot also --record")
@@ -206,13 +208,19 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"console: {err}") from None
     if warning is not None:
         print(warning, file=sys.stderr)
+    return ConsoleApp(config, options)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve until Ctrl-C (SIGINT) or SIGTERM; then the robot is commanded to zero (ROS 2: zero
+    on /cmd_vel before the participant leaves) and the devices are closed."""
+    app = console_app(args)
     stop = threading.Event()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    app = ConsoleApp(config, options)
     try:
         app.start()
         print(f"semg console: serving {app.url} (Ctrl-C to stop)", flush=True)
