@@ -66,17 +66,20 @@ def test_parse_sim_and_driver_port() -> None:
         (
             DeviceRole.EMG,
             "kinect:/dev/x",
-            "--emg kinect:/dev/x: unknown device (expected one of: sim, myo:PORT)",
+            "--emg kinect:/dev/x: unknown device (expected one of: sim, myo:PORT, cyton:PORT, "
+            "lsl[:QUERY])",
         ),
         (
             DeviceRole.LIDAR,
             "myo:/dev/ttyACM0",
-            "--lidar myo:/dev/ttyACM0: unknown device (expected one of: sim, rplidar:PORT)",
+            "--lidar myo:/dev/ttyACM0: unknown device (expected one of: sim, rplidar:PORT, "
+            "ros2[:TOPIC])",
         ),
         (
             DeviceRole.BASE,
             "rplidar:/dev/ttyUSB0",
-            "--base rplidar:/dev/ttyUSB0: unknown device (expected one of: sim, roboclaw:PORT)",
+            "--base rplidar:/dev/ttyUSB0: unknown device (expected one of: sim, roboclaw:PORT, "
+            "ros2[:CMD,ODOM])",
         ),
         (DeviceRole.GESTURES, "myo", "--gestures myo: myo needs a port, e.g. myo:/dev/ttyACM0"),
         (DeviceRole.GESTURES, "myo:", "--gestures myo:: myo needs a port, e.g. myo:/dev/ttyACM0"),
@@ -193,13 +196,14 @@ def test_open_failure_is_one_line_and_closes_what_was_opened(silent_pty: str) ->
     [
         (
             ["console"],
-            "semg: console: give --demo (the built-in simulator) or real devices "
-            "(--emg/--gestures myo:PORT, --lidar rplidar:PORT with --base roboclaw:PORT)",
+            "semg: console: give --demo (the built-in simulator) or real devices (--emg myo:PORT "
+            "| cyton:PORT | lsl, --gestures myo:PORT | lsl, --lidar rplidar:PORT | ros2 with "
+            "--base roboclaw:PORT | ros2)",
         ),
         (
-            ["console", "--demo", "--emg", "myo:/dev/ttyACM0"],
-            "semg: console: --demo runs everything on the simulator; drop --demo to use "
-            "--emg myo:/dev/ttyACM0",
+            ["console", "--demo", "--lidar", "rplidar:/dev/ttyUSB0", "--base", "ros2"],
+            "semg: console: --demo runs the robot and its world on the simulator; drop --demo to "
+            "use --lidar rplidar:/dev/ttyUSB0",
         ),
         (
             ["console", "--lidar", "rplidar:/dev/ttyUSB0"],
@@ -209,7 +213,8 @@ def test_open_failure_is_one_line_and_closes_what_was_opened(silent_pty: str) ->
         ),
         (
             ["console", "--emg", "rplidar:/dev/ttyUSB0"],
-            "semg: --emg rplidar:/dev/ttyUSB0: unknown device (expected one of: sim, myo:PORT)",
+            "semg: --emg rplidar:/dev/ttyUSB0: unknown device (expected one of: sim, myo:PORT, "
+            "cyton:PORT, lsl[:QUERY])",
         ),
         (
             ["console", "--lidar", "rplidar:/dev/nope-1", "--base", "roboclaw:/dev/nope-2"],

@@ -156,7 +156,9 @@ def test_messages_validate_against_their_schemas(
         if msg.topic not in seen or msg.topic in (S.ACTIONS, S.GESTURES):
             _check(msg.data, schema, msg.topic)
         seen.add(msg.topic)
-    assert seen == set(S.TOPIC_SCHEMAS), set(S.TOPIC_SCHEMAS) - seen
+    # header stamps come from ROS 2 sources only (tests/app/test_console_ros2.py records them)
+    expected = set(S.TOPIC_SCHEMAS) - {S.HEADER_STAMPS}
+    assert seen == expected, expected - seen
 
 
 def test_foxglove_fields_from_the_geometry(recorded: tuple[Path, list[Any], list[float]]) -> None:

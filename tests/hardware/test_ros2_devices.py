@@ -23,7 +23,7 @@ def test_config_table_loads_into_ros2_params() -> None:
     )
     with pytest.raises(UserError, match=r"f.toml: hardware.ros2.cmd_vel_type: expected one of"):
         build_dataclass(Ros2Params, {"cmd_vel_type": "stamped"}, "f.toml: hardware.ros2")
-    with pytest.raises(UserError, match=r"domain 300: expected 0 \.\. 232"):
+    with pytest.raises(UserError, match=r"hardware.ros2.domain_id: expected 0 \.\. 232, got 300"):
         build_dataclass(Ros2Params, {"domain_id": 300}, "f.toml: hardware.ros2")
 
 
