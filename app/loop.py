@@ -318,7 +318,7 @@ class ControlLoop:
             self.stiffness.set_params(new)
         except ValueError as err:
             return f"calibrate {action.kind}: refused ({err})"
-        return f"calibrate {action.kind}: zeta={level:.1f}"
+        return f"calibrate {action.kind}: zeta={level:.4g}"
 
     # -- health ----------------------------------------------------------------------------
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pstats
 import subprocess
 import sys
@@ -28,6 +29,7 @@ from app.bench.stats import linear_fit
 from app.cli import main
 from core.mpc import CondensedBuilder, MpcParams, MpcTracker
 from core.types import Twist2D
+from tests.net import PRIVATE_NET_ENV
 
 try:
     import cvxpy  # noqa: F401
@@ -44,7 +46,7 @@ def quick_report() -> dict[str, Any]:
         [sys.executable, "-m", "app", "bench", "--quick", "--json"],
         capture_output=True,
         text=True,
-        timeout=240,
+        timeout=420,  # the device sections (drivers, ROS 2 over DDS, LSL) are real time
         check=False,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -149,6 +151,40 @@ def test_quick_report_console_and_simulator_sections() -> None:
     assert [row["beams"] for row in sim["raycast_vs_beams"]] == list(BEAMS)
     assert all(row["segments"] == 4 * row["obstacles"] for row in sim["raycast_vs_obstacles"])
     assert set(sim["realtime_factor"]) >= {"l_shape"}
+
+
+@pytest.mark.slow
+def test_quick_report_ros2_and_emg_source_sections() -> None:
+    """The new sections beside the old keys: ROS 2 over DDS (loopback-only, so measured
+    anywhere) and the EMG sources (the Cyton decoder always; LSL inside the private network
+    namespace only, else a note saying how to run it)."""
+    r = quick_report()
+    ros2 = r["ros2"]
+    for key in (
+        "arrival_to_cmd_vel_ms_median",
+        "arrival_to_cmd_vel_ms_p99",
+        "wire_ms_median",
+        "cpu_percent",
+        "decode_2000_beams_us",
+        "encode_2000_beams_us",
+    ):
+        assert _number(ros2[key]) and ros2[key] > 0, (key, ros2[key])
+    assert (
+        ros2["scans"] == 60
+        and ros2["arrival_to_cmd_vel_ms_median"] <= ros2["arrival_to_cmd_vel_ms_p99"]
+    )
+    assert 5.0 < ros2["cpu_scan_hz"] < 15.0  # the twin's 10 Hz scans reached the console side
+    sources = r["emg_sources"]
+    cyton = sources["cyton_decoder"]
+    assert _number(cyton["packets_per_s"]) and cyton["packets_per_s"] > 0
+    assert cyton["mb_per_s"] == pytest.approx(cyton["packets_per_s"] * 33 / 1e6)
+    if os.environ.get(PRIVATE_NET_ENV) == "1":
+        lsl = sources["lsl"]
+        assert _number(lsl["push_to_stiffness_ms_median"]) and lsl["push_to_stiffness_chunks"] > 50
+        assert lsl["emg_path_samples"] > 0.9 * 2000 * lsl["emg_path_wall_s"]
+    else:
+        assert sources["lsl"] is None
+        assert "bash tests/netns.sh .venv/bin/semg bench" in sources["lsl_skipped"]
 
 
 def test_linear_fit_recovers_a_line() -> None:

@@ -333,6 +333,7 @@ def test_cyton_drives_the_stiffness_in_volts_and_calibrates_in_volts(tmp_path: P
     # the rest level in volts: positive and far below a counts-scale zeta (Myo rest ~18)
     zeta_rest = app.backend.loop.stiffness.params.zeta_min
     assert 0.0 < zeta_rest < 1.0, zeta_rest
+    assert f"zeta={zeta_rest:.4g}" in event  # readable in volts, to copy into the config
     print(f"Cyton (simulated arm at rest, gain 24): rest zeta {zeta_rest:.3g} in volts")
     assert ", 0 packets lost, 0 resyncs, 0 reconnects" in detail, detail
     assert app.record_controls is not None
