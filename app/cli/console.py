@@ -34,6 +34,7 @@ from app.console.security import check_bind, check_token
 from app.devices import DeviceRole, DeviceSelection
 from app.errors import UserError
 from core.params import ParamError
+from hardware.lsl.streams import quiet_liblsl_log
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -208,6 +209,8 @@ def console_app(args: argparse.Namespace) -> ConsoleApp:
         raise UserError(f"console: {err}") from None
     if warning is not None:
         print(warning, file=sys.stderr)
+    if args.lsl_out or "lsl" in (devices.emg.driver, devices.gestures.driver):
+        quiet_liblsl_log()  # its reconnect chatter; the health rows say what matters
     return ConsoleApp(config, options)
 
 

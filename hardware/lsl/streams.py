@@ -11,7 +11,9 @@ A query (`--emg lsl[:QUERY]`) is one of:
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import pylsl
 
@@ -134,3 +136,21 @@ def list_streams(wait_s: float = 1.0) -> list[LslStreamSummary]:
         for i in pylsl.resolve_streams(wait_time=wait_s)
     ]
     return sorted(out, key=lambda s: (s.type, s.name, s.source_id))
+
+
+LIBLSL_CONFIG_FILES = ("lsl_api.cfg", "~/lsl_api/lsl_api.cfg", "/etc/lsl_api/lsl_api.cfg")
+"""Where liblsl looks for its configuration (after $LSLAPICFG)."""
+QUIET_LOG_LEVEL = -3  # liblsl's loguru verbosity: fatal only
+
+
+def quiet_liblsl_log() -> bool:
+    """Stop liblsl's own INFO / WARN / ERR lines on stderr (the console says what matters on its
+    health rows: lost samples, reconnects, the last error). Only when the user has no liblsl
+    configuration of their own (which would otherwise be replaced, e.g. its KnownPeers), and
+    only before the first LSL call; returns whether it was applied."""
+    if os.environ.get("LSLAPICFG") or any(
+        Path(p).expanduser().is_file() for p in LIBLSL_CONFIG_FILES
+    ):
+        return False
+    pylsl.set_config_content(f"[log]\nlevel = {QUIET_LOG_LEVEL}\n")
+    return True
