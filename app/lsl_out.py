@@ -12,12 +12,16 @@ clock (how EMG labs line up an experiment):
   v_linear (m/s), pattern, and the applied twist vx, vy (m/s), wz (rad/s) in the body frame.
 
 `push(record)` takes the loop's `TickRecord`s in order. Timestamps: the record's loop time moved
-to the LSL clock with the offset between `loop_clock()` and `pylsl.local_clock()` at the push,
-so markers and state line up with the EMG stamps of any LSL amplifier on this machine.
+to the LSL clock with the offset between `loop_clock()` and `pylsl.local_clock()`, measured once
+when the outlets open (the read pair that brackets tightest of a few: both are monotonic clocks,
+so the offset holds, and stamps keep the loop's own tick spacing instead of the jitter of two
+clock reads at every push), so markers and state line up with the EMG stamps of any LSL
+amplifier on this machine.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 
@@ -115,6 +119,7 @@ class ConsoleLslOutlets:
         self._markers: pylsl.StreamOutlet | None = None
         self._state: pylsl.StreamOutlet | None = None
         self._tracker = MarkerTracker()
+        self._offset_s = 0.0  # loop clock - LSL clock, measured in open()
         self.markers_sent = 0
         self.states_sent = 0
 
@@ -139,6 +144,18 @@ class ConsoleLslOutlets:
         state.set_channel_units([unit for _, unit in STATE_CHANNELS])
         self._markers = pylsl.StreamOutlet(markers)
         self._state = pylsl.StreamOutlet(state)
+        self._offset_s = self._clock_offset_s()
+
+    def _clock_offset_s(self, reads: int = 8) -> float:
+        """loop clock - LSL clock from the LSL read bracketed most tightly by two loop reads."""
+        best_span, offset = math.inf, 0.0
+        for _ in range(reads):
+            before = self._loop_clock()
+            lsl = pylsl.local_clock()
+            after = self._loop_clock()
+            if after - before < best_span:
+                best_span, offset = after - before, 0.5 * (before + after) - lsl
+        return offset
 
     def close(self) -> None:
         self._markers = None
@@ -146,7 +163,7 @@ class ConsoleLslOutlets:
 
     def lsl_time(self, loop_t_s: float) -> float:
         """A loop-clock time on this machine's LSL clock."""
-        return loop_t_s - (self._loop_clock() - pylsl.local_clock())
+        return loop_t_s - self._offset_s
 
     def marker(self, text: str, loop_t_s: float) -> None:
         """One marker outside the tick records (e.g. a session note)."""

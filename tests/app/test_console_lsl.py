@@ -175,7 +175,9 @@ def test_recorded_arm_on_lsl_drives_the_demo_console(
     zeta_all = [r.zeta for r in rec.records]
     got = [row[0] for row in state_values]
     assert len(got) >= 0.9 * len(zeta_all)
-    k = zeta_all.index(got[len(got) // 2])  # the middle sample's tick
+    # 50 consecutive samples from the middle are 50 consecutive ticks (zeta repeats itself
+    # while it saturates, so the window is looked for at every tick, not at the first equal one)
     m = len(got) // 2
-    assert got[m : m + 50] == zeta_all[k : k + 50]
+    window = got[m : m + 50]
+    assert any(zeta_all[k : k + 50] == window for k in range(len(zeta_all) - 49))
     assert "gesture fist (classifier)" in markers and "command forward" in markers
