@@ -25,7 +25,14 @@ appear_s = 0.0                   # optional: exists from this simulated time on
 t_s = 0.0
 gesture = "fist"                 # fist | fingers_spread | wave_in | wave_out | double_tap | rest
 effort = 0.5                     # optional, 0..1, held until changed
+[task]                           # optional: a goal to reach (semg study)
+goal_xy_m = [4.0, 1.0]           # required in [task]; clear of every obstacle at t = 0
+goal_radius_m = 0.3              # the robot's centre inside this circle is success, default 0.3
+time_limit_s = 60.0              # success only before this simulated time, default duration_s
 ```
+
+A run with a task succeeds when the robot's centre enters the goal circle within the time limit
+without a collision (`TaskSpec.reached`).
 
 A bad file is refused with one line `"<file>: <key>: <problem>"` (`UserError`, exit code 2).
 Built-in scenarios live in static/scenarios/ and load by name.
@@ -96,6 +103,32 @@ class PlannerOverrides:
 
 
 @dataclass(frozen=True, slots=True)
+class TaskSpec:
+    """A goal circle and the simulated time by which the robot's centre must be inside it."""
+
+    goal_xy_m: tuple[float, float]
+    goal_radius_m: float = 0.3
+    time_limit_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        if len(self.goal_xy_m) != 2 or not all(math.isfinite(v) for v in self.goal_xy_m):
+            raise ValueError(f"goal_xy_m: expected two finite numbers, got {self.goal_xy_m!r}")
+        if not (math.isfinite(self.goal_radius_m) and 0.0 < self.goal_radius_m <= 5.0):
+            raise ValueError(
+                f"goal_radius_m: expected 0 < goal_radius_m <= 5 m, got {self.goal_radius_m!r}"
+            )
+        if not (math.isfinite(self.time_limit_s) and 0.0 < self.time_limit_s <= 24 * 3600.0):
+            raise ValueError(
+                f"time_limit_s: expected 0 < time_limit_s <= 86400 s, got {self.time_limit_s!r}"
+            )
+
+    def reached(self, x_m: float, y_m: float) -> bool:
+        """True when the point (the robot's centre) lies inside the goal circle."""
+        gx, gy = self.goal_xy_m
+        return math.hypot(x_m - gx, y_m - gy) < self.goal_radius_m
+
+
+@dataclass(frozen=True, slots=True)
 class Scenario:
     """One parsed scenario. obstacles and operator are in file order (operator by time)."""
 
@@ -108,6 +141,7 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = ()
     operator: tuple[ScriptedEvent, ...] = ()
     source: str = ""  # the file it came from, for messages and recordings
+    task: TaskSpec | None = None
 
     def __post_init__(self) -> None:
         if not self.name.strip():
@@ -167,12 +201,14 @@ _TOP_KEYS = (
     "planner",
     "obstacles",
     "operator",
+    "task",
 )
 _ROBOT_KEYS = ("start_xy_m", "radius_m", "odom_noise_std")
 _LASER_KEYS = tuple(f.name for f in dataclasses.fields(LidarParams))
 _PLANNER_KEYS = tuple(f.name for f in dataclasses.fields(PlannerOverrides))
 _OBSTACLE_KEYS = ("polygon_m", "velocity_mps", "appear_s")
 _OPERATOR_KEYS = ("t_s", "gesture", "effort")
+_TASK_KEYS = ("goal_xy_m", "goal_radius_m", "time_limit_s")
 _GESTURES = {g.value: g for g in Gesture}
 
 
@@ -330,6 +366,9 @@ def scenario_from_dict(data: dict[str, Any], source: str) -> Scenario:
     )
     _check_start(p, robot, obstacles)
     operator = _operator(p, p.array_of_tables(data.get("operator", []), "operator"), duration_s)
+    task = None
+    if "task" in data:
+        task = _task(p, p.table(data["task"], "task"), duration_s, robot, obstacles)
     return Scenario(
         name=name,
         duration_s=duration_s,
@@ -340,7 +379,35 @@ def scenario_from_dict(data: dict[str, Any], source: str) -> Scenario:
         obstacles=obstacles,
         operator=operator,
         source=source,
+        task=task,
     )
+
+
+def _task(
+    p: _Parser,
+    table: dict[str, Any],
+    duration_s: float,
+    robot: RobotSpec,
+    obstacles: tuple[Obstacle, ...],
+) -> TaskSpec:
+    p.keys(table, "task", allowed=_TASK_KEYS, required=("goal_xy_m",))
+    kwargs: dict[str, Any] = {"goal_xy_m": p.xy(table["goal_xy_m"], "task.goal_xy_m")}
+    for key in ("goal_radius_m", "time_limit_s"):
+        if key in table:
+            kwargs[key] = p.number(table[key], f"task.{key}")
+    kwargs.setdefault("time_limit_s", duration_s)
+    task: TaskSpec = p.build(TaskSpec, kwargs, "task")
+    if task.time_limit_s > duration_s:
+        raise p.fail(
+            "task.time_limit_s",
+            f"{task.time_limit_s:g} s is after the end (duration_s {duration_s:g})",
+        )
+    if task.reached(*robot.start_xy_m):
+        raise p.fail("task.goal_xy_m", "the robot starts inside the goal circle")
+    for i, obstacle in enumerate(obstacles):
+        if obstacle.exists_at(0.0) and points_in_polygon([task.goal_xy_m], obstacle.polygon_m)[0]:
+            raise p.fail("task.goal_xy_m", f"the goal lies inside obstacles[{i}]")
+    return task
 
 
 def _obstacle(p: _Parser, table: dict[str, Any], where: str) -> Obstacle:
