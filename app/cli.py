@@ -22,6 +22,7 @@ _SUBCOMMANDS: tuple[str, ...] = (
     "app.report",
     "app.hardware_cli",
     "app.soak",
+    "app.study.cli",
 )
 
 

@@ -13,6 +13,7 @@ line naming the file and the key (`UserError`, exit code 2).
 [safety]     # core.safety.SafetyParams
 [robot]      # core.kinematics.MecanumGeometry
 [hardware]   # app.devices.HardwareParams: Myo MACs, RPLIDAR baud / motor / mount, RoboClaw ...
+[operator]   # hardware.sim.operator.OperatorParams: the study's simulated operator
 ```
 """
 
@@ -37,6 +38,7 @@ from core.kinematics import MecanumGeometry
 from core.mpc import MpcParams
 from core.ntbug import NTBugParams
 from core.safety import SafetyParams
+from hardware.sim.operator import OperatorParams
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,6 +84,7 @@ class Config:
     robot: MecanumGeometry = field(default_factory=MecanumGeometry)
     hardware: HardwareParams = field(default_factory=HardwareParams)
     gestures: GestureParams = field(default_factory=GestureParams)
+    operator: OperatorParams = field(default_factory=OperatorParams)
 
 
 def _type_name(tp: Any) -> str:

@@ -1,0 +1,439 @@
+"""A simulated operator: a gesture source that drives toward a goal the way a person would.
+
+What it knows and does (issue 15):
+
+- It sees the world as a person watching the robot: the true robot position and every obstacle,
+  through a `core.paths.GoalField` (the distance to the goal along the shortest way that keeps
+  away from obstacles), and the command the console shows (`observe`, once per tick: the
+  command the loop holds, confirmed on a real armband by its buzz).
+- Every `recheck_s` while it is not busy with a gesture it looks again: the direction command
+  now in force is kept while moving that way still brings the robot closer to the goal along
+  the way by at least `keep_rate` per metre over the next `lookahead_m`; otherwise it picks the
+  one of forward, backward, left, right that gains most (ties in that order). When none gains
+  `min_rate` even over a quarter of the lookahead it asks for stop. Inside `min_clearance_m` of
+  an obstacle (where the field has no value) it backs off: the direction that gains most
+  clearance.
+- It issues the choice after a reaction time drawn from a lognormal distribution (median
+  `reaction_median_s`, log-space standard deviation `reaction_sigma`), through the same channel
+  a person uses. With the error model on, the direction arm performs the gesture: its raw EMG
+  is real recorded segments of that class (`RecordedSegment`, files the classifier was not
+  trained on) and runs through the trained classifier (`hardware.classifier_source`), so the
+  command arrives after the classifier's vote and hold, or wrong, or not at all, as often as
+  the real classifier makes it so. It holds the gesture until the console shows the command,
+  at most `hold_max_s`, then relaxes (rest EMG, also real and also classified: a false command
+  at rest counts too). With the error model off the gesture arrives at the end of the reaction
+  time, exactly. Stop is the armband's own double tap (absent from the recordings), error-free.
+- Its effort (the speed arm, read by the rig each tick) is `effort_far`, or `effort_near`
+  while the footprint is closer than `near_m` to an obstacle, chosen at each look.
+
+One seed fixes everything: reaction times and segment choices come from two generators spawned
+from it, so changing how many segments a run draws does not move its reaction times.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.command import GESTURE_COMMAND, Command
+from core.gestures import DEFAULT_COMMAND_MAP, LdaModel, PostParams
+from core.paths import GoalField
+from core.types import EmgChunk, Gesture, GestureEvent, GestureOrigin, Pose2D
+from hardware.classifier_source import ClassifierGestureSource
+
+DIRECTIONS: tuple[Command, ...] = (Command.FORWARD, Command.LEFT, Command.BACKWARD, Command.RIGHT)
+"""Tie order of the four direction commands."""
+_UNIT = {
+    Command.FORWARD: (1.0, 0.0),
+    Command.LEFT: (0.0, 1.0),
+    Command.BACKWARD: (-1.0, 0.0),
+    Command.RIGHT: (0.0, -1.0),
+}
+COMMAND_GESTURE: Mapping[Command, Gesture] = {
+    c: g for g, c in GESTURE_COMMAND.items() if c is not None
+}
+SAMPLE_RATE_HZ = 200.0
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorParams:
+    """The simulated operator (config section `[operator]`; the module docstring says what each
+    field does; the ranges are declared once, in `_RANGES`). min_clearance_m, field_cell_m and
+    field_penalty shape its `GoalField`."""
+
+    reaction_median_s: float = 0.6
+    reaction_sigma: float = 0.35
+    recheck_s: float = 0.25
+    error_model: bool = True
+    hold_max_s: float = 1.5
+    effort_far: float = 0.8
+    effort_near: float = 0.3
+    near_m: float = 0.5
+    lookahead_m: float = 0.3
+    keep_rate: float = 0.34
+    min_rate: float = 0.05
+    min_clearance_m: float = 0.25
+    field_cell_m: float = 0.1
+    field_penalty: float = 50.0
+
+    def __post_init__(self) -> None:
+        for name, (lo, hi) in _RANGES.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (
+                isinstance(value, int | float) and math.isfinite(value) and lo <= value <= hi
+            ):
+                raise ValueError(f"{name}: expected {lo} .. {hi}, got {value!r}")
+        if not isinstance(self.error_model, bool):
+            raise ValueError(f"error_model: expected true or false, got {self.error_model!r}")
+
+
+_RANGES: Mapping[str, tuple[float, float]] = {
+    "reaction_median_s": (0.0, 5.0),
+    "reaction_sigma": (0.0, 2.0),
+    "recheck_s": (0.05, 5.0),
+    "hold_max_s": (0.5, 10.0),
+    "effort_far": (0.0, 1.0),
+    "effort_near": (0.0, 1.0),
+    "near_m": (0.0, 5.0),
+    "lookahead_m": (0.05, 5.0),
+    "keep_rate": (0.0, 1.0),
+    "min_rate": (0.0, 1.0),
+    "min_clearance_m": (0.0, 2.0),
+    "field_cell_m": (0.02, 0.5),
+    "field_penalty": (0.0, 100.0),
+}
+
+
+def sample_reaction_s(params: OperatorParams, rng: np.random.Generator) -> float:
+    """One reaction time in seconds: median * exp(sigma * N(0, 1)) (0 when the median is 0)."""
+    z = float(rng.standard_normal())
+    return params.reaction_median_s * math.exp(params.reaction_sigma * z)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RecordedSegment:
+    """One real recording of a gesture class: samples (n, 8) int16 raw Myo values at 200 Hz;
+    source names the file (for provenance)."""
+
+    class_name: str
+    source: str
+    samples: NDArray[np.int16]
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentUse:
+    """Which part of which recording the arm played: samples [start, start + n) of source,
+    from stream sample `at` on."""
+
+    class_name: str
+    source: str
+    start: int
+    n: int
+    at: int
+
+
+class RecordedArm:
+    """An `EmgSource` that plays real recorded segments of the class being performed.
+
+    Sample k is stamped k / 200 s (the loop's clock, from 0). `perform(class, t_s)` switches the
+    class from the first sample stamped at or after t_s. Each segment starts at a random offset
+    in its first half and, when it runs out, the next segment of the class is drawn.
+    """
+
+    def __init__(
+        self,
+        segments: Mapping[str, Sequence[RecordedSegment]],
+        *,
+        rng: np.random.Generator,
+        rest_class: str = "rest",
+        name: str = "operator-arm",
+    ) -> None:
+        for class_name, segs in segments.items():
+            if not segs:
+                raise ValueError(f"RecordedArm: no segments of class {class_name!r}")
+        if rest_class not in segments:
+            raise ValueError(f"RecordedArm: no segments of the rest class {rest_class!r}")
+        self.name = name
+        self.sample_rate_hz = SAMPLE_RATE_HZ
+        self._segments = {k: tuple(v) for k, v in segments.items()}
+        self._rng = rng
+        self._next_k = 0
+        self._class = rest_class
+        self._pending: tuple[int, str] | None = None
+        self._segment: RecordedSegment | None = None
+        self._cursor = 0
+        self._last_sample_s: float | None = None
+        self.used: list[SegmentUse] = []
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def last_sample_s(self) -> float | None:
+        return self._last_sample_s
+
+    @property
+    def performing(self) -> str:
+        return self._pending[1] if self._pending is not None else self._class
+
+    def perform(self, class_name: str, t_s: float) -> None:
+        """Play class_name from the first sample stamped at or after t_s."""
+        if class_name not in self._segments:
+            raise ValueError(f"RecordedArm: no segments of class {class_name!r}")
+        k = max(self._next_k, math.ceil(t_s * SAMPLE_RATE_HZ - 1e-9))
+        self._pending = (k, class_name)
+
+    def _draw(self, at: int) -> None:
+        segs = self._segments[self._class]
+        seg = segs[int(self._rng.integers(len(segs)))]
+        start = int(self._rng.integers(max(1, seg.samples.shape[0] // 2)))
+        self._segment, self._cursor = seg, start
+        self.used.append(SegmentUse(seg.class_name, seg.source, start, 0, at))
+
+    def _take(self, n: int) -> NDArray[np.int16]:
+        """n samples of the current class, drawing segments as they run out."""
+        out = []
+        while n > 0:
+            if self._segment is None or self._cursor >= self._segment.samples.shape[0]:
+                self._draw(self._next_k)
+            seg = self._segment
+            assert seg is not None
+            m = min(n, seg.samples.shape[0] - self._cursor)
+            out.append(seg.samples[self._cursor : self._cursor + m])
+            self._cursor += m
+            self._next_k += m
+            last = self.used[-1]
+            self.used[-1] = SegmentUse(
+                last.class_name, last.source, last.start, last.n + m, last.at
+            )
+            n -= m
+        return np.concatenate(out) if len(out) != 1 else out[0]
+
+    def read_emg(self, now_s: float) -> EmgChunk:
+        due = math.floor(now_s * SAMPLE_RATE_HZ + 1e-6) + 1
+        n = due - self._next_k
+        if n <= 0:
+            return EmgChunk.empty()
+        k0 = self._next_k
+        parts = []
+        while n > 0:
+            if self._pending is not None and self._pending[0] <= self._next_k:
+                self._class = self._pending[1]
+                self._pending = None
+                self._segment = None
+            stop = n
+            if self._pending is not None:
+                stop = min(n, self._pending[0] - self._next_k)
+            parts.append(self._take(stop))
+            n -= stop
+        samples = np.concatenate(parts) if len(parts) != 1 else parts[0]
+        stamps = np.arange(k0, self._next_k) / SAMPLE_RATE_HZ
+        self._last_sample_s = float(stamps[-1])
+        return EmgChunk(stamps, samples)
+
+
+@dataclass
+class OperatorStats:
+    """What the operator did in a run: gestures performed (workload), stop gestures among them,
+    commands the classifier issued that were not the one intended (wrong, including any at rest),
+    performances that ended without the command shown (missed), reaction times drawn."""
+
+    gestures: int = 0
+    stops: int = 0
+    wrong: int = 0
+    missed: int = 0
+    reaction_s: list[float] = field(default_factory=list)
+
+
+class _State:
+    IDLE = "idle"
+    REACTING = "reacting"
+    PERFORMING = "performing"
+
+
+class SimOperator:
+    """`hardware.interfaces.GestureSource`: the simulated operator (module docstring).
+
+    field_: the goal's distance field over the world (replace `field` when the world changes);
+    model: the trained classifier (with segments: the real recordings per class name to perform
+    from; both needed when params.error_model is True); seed: fixes reaction times and segment
+    choices; robot_radius_m: the footprint, for the effort's distance to obstacles.
+    Call `observe(pose, command)` before each tick with the robot's true pose and the command
+    the loop holds, and read `effort` for the speed arm.
+    """
+
+    def __init__(
+        self,
+        field_: GoalField,
+        *,
+        params: OperatorParams,
+        seed: int | Sequence[int],
+        model: LdaModel | None = None,
+        segments: Mapping[str, Sequence[RecordedSegment]] | None = None,
+        post: PostParams | None = None,
+        command_map: Mapping[str, str] = DEFAULT_COMMAND_MAP,
+        robot_radius_m: float = 0.2,
+        name: str = "operator",
+    ) -> None:
+        self.name = name
+        self.robot_radius_m = float(robot_radius_m)
+        self.params = params
+        self.field = field_
+        reaction_seq, segment_seq = np.random.SeedSequence(seed).spawn(2)
+        self._rt_rng = np.random.default_rng(reaction_seq)
+        self.classifier: ClassifierGestureSource | None = None
+        self.arm: RecordedArm | None = None
+        self._class_of: dict[Command, str] = {}
+        if params.error_model:
+            if model is None or segments is None:
+                raise ValueError("SimOperator: the error model needs a classifier and recordings")
+            self.arm = RecordedArm(segments, rng=np.random.default_rng(segment_seq))
+            self.classifier = ClassifierGestureSource(
+                self.arm, model=model, post=post, command_map=command_map, name="classifier"
+            )
+            for command in DIRECTIONS:
+                names = [c for c in model.class_names if command_map.get(c) == command.value]
+                if not names:
+                    raise ValueError(f"SimOperator: the model has no class for {command.value}")
+                if names[0] not in segments:
+                    raise ValueError(f"SimOperator: no recordings of class {names[0]!r}")
+                self._class_of[command] = names[0]
+        self.stats = OperatorStats()
+        self._pose = Pose2D(0.0, 0.0, 0.0)
+        self._shown = Command.STOP
+        self._state = _State.IDLE
+        self._intent: Command | None = None
+        self._start_s = 0.0
+        self._next_look_s = 0.0
+        self._last_read_s: float | None = None
+        self.effort = params.effort_far
+
+    # -- the device side ------------------------------------------------------------------
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def last_sample_s(self) -> float | None:
+        return self._last_read_s
+
+    @property
+    def intent(self) -> Command | None:
+        """The command being reacted to or performed (None when idle)."""
+        return self._intent
+
+    def observe(self, pose: Pose2D, command: Command) -> None:
+        """What the operator sees before a tick: the robot's true pose and the shown command."""
+        self._pose = pose
+        self._shown = command
+
+    # -- choosing -------------------------------------------------------------------------
+
+    def _gains(self, x: float, y: float, step_m: float) -> dict[Command, float]:
+        """Per direction, how much closer to the goal (along the way) per metre of step_m."""
+        here = self.field.value(x, y)
+        out = {}
+        for command in DIRECTIONS:
+            ux, uy = _UNIT[command]
+            there = self.field.value(x + ux * step_m, y + uy * step_m)
+            out[command] = (here - there) / step_m if math.isfinite(there) else -math.inf
+        return out
+
+    def choose(self, pose: Pose2D, shown: Command) -> Command:
+        """The command the operator wants now (the shown one when it keeps it)."""
+        p = self.params
+        x, y = pose.x_m, pose.y_m
+        if not math.isfinite(self.field.value(x, y)):
+            return self._back_off(x, y)
+        gains = self._gains(x, y, p.lookahead_m)
+        if shown in gains and gains[shown] >= p.keep_rate:
+            return shown
+        for step in (p.lookahead_m, p.lookahead_m / 2.0, p.lookahead_m / 4.0):
+            gains = self._gains(x, y, step)
+            best = max(DIRECTIONS, key=lambda c: gains[c])  # first of equals wins
+            if gains[best] >= p.min_rate:
+                return best
+        return Command.STOP
+
+    def _back_off(self, x: float, y: float) -> Command:
+        """Inside min_clearance_m: the direction that gains the most clearance."""
+        here = self.field.clearance(x, y)
+        step = self.params.lookahead_m
+        best, best_gain = Command.STOP, 0.0
+        for command in DIRECTIONS:
+            ux, uy = _UNIT[command]
+            gain = self.field.clearance(x + ux * step, y + uy * step) - here
+            if gain > best_gain:
+                best, best_gain = command, gain
+        return best
+
+    def _effort_for(self, pose: Pose2D) -> float:
+        gap = self.field.clearance(pose.x_m, pose.y_m) - self.robot_radius_m
+        return self.params.effort_near if gap < self.params.near_m else self.params.effort_far
+
+    # -- the poll -------------------------------------------------------------------------
+
+    def read_gestures(self, now_s: float) -> list[GestureEvent]:
+        self._last_read_s = now_s
+        p = self.params
+        out: list[GestureEvent] = []
+        if self._state is _State.IDLE and now_s >= self._next_look_s - 1e-9:
+            self._look(now_s)
+        if self._state is _State.REACTING and now_s >= self._start_s - 1e-9:
+            self._begin(out)
+        if self.classifier is not None:
+            for event in self.classifier.read_gestures(now_s):
+                command = GESTURE_COMMAND[event.gesture]
+                if self._state is not _State.PERFORMING or command is not self._intent:
+                    self.stats.wrong += 1
+                out.append(event)
+        if self._state is _State.PERFORMING:
+            if self._shown is self._intent:
+                self._relax(now_s)
+            elif now_s - self._start_s >= p.hold_max_s - 1e-9:
+                self.stats.missed += 1
+                self._relax(now_s)
+        return out
+
+    def _look(self, now_s: float) -> None:
+        p = self.params
+        self._next_look_s = now_s + p.recheck_s
+        self.effort = self._effort_for(self._pose)
+        wanted = self.choose(self._pose, self._shown)
+        if wanted is self._shown:
+            return
+        rt = sample_reaction_s(p, self._rt_rng)
+        self.stats.reaction_s.append(rt)
+        self._intent = wanted
+        self._start_s = now_s + rt
+        self._state = _State.REACTING
+
+    def _begin(self, out: list[GestureEvent]) -> None:
+        intent = self._intent
+        assert intent is not None
+        self.stats.gestures += 1
+        if intent is Command.STOP:
+            self.stats.stops += 1
+            out.append(GestureEvent(self._start_s, Gesture.DOUBLE_TAP, GestureOrigin.ARMBAND))
+            self._finish()
+            return
+        if self.arm is None:
+            gesture = COMMAND_GESTURE[intent]
+            out.append(GestureEvent(self._start_s, gesture, GestureOrigin.CLASSIFIER))
+            self._finish()
+            return
+        self.arm.perform(self._class_of[intent], self._start_s)
+        self._state = _State.PERFORMING
+
+    def _relax(self, now_s: float) -> None:
+        assert self.arm is not None
+        self.arm.perform("rest", now_s)
+        self._finish()
+
+    def _finish(self) -> None:
+        self._state = _State.IDLE
+        self._intent = None
