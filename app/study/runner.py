@@ -148,7 +148,7 @@ def _derived_seed(seed: int, index: int, stream: int) -> int:
     return int(np.random.SeedSequence([seed, index, stream]).generate_state(1)[0] & 0x7FFFFFFF)
 
 
-def _field(scenario: Scenario, config: Config, t_s: float) -> GoalField:
+def operator_field(scenario: Scenario, config: Config, t_s: float) -> GoalField:
     """The operator's picture of the world at t_s: the obstacles present then."""
     task = scenario.task
     assert task is not None
@@ -177,6 +177,16 @@ class _RunTrace:
     points: list[tuple[float, float]] = field(default_factory=list)
 
 
+@dataclass(frozen=True, eq=False)
+class RunOutcome:
+    """One run: its row (the metrics of runs.csv), its path (n, 2) every PATH_KEEP_EVERY ticks,
+    and the operator (its stats, and with the error model its arm's segment log)."""
+
+    row: dict[str, Any]
+    path: NDArray[np.float64]
+    operator: SimOperator
+
+
 def run_condition(
     scenario: Scenario,
     *,
@@ -187,8 +197,10 @@ def run_condition(
     operator_seed: Sequence[int],
     field_: GoalField,
     optimal_m: float | None,
-) -> tuple[dict[str, Any], NDArray[np.float64]]:
-    """One run; returns its row (the metrics of runs.csv) and its path (n, 2)."""
+    ticks: list[tuple[float, float, float, Command]] | None = None,
+) -> RunOutcome:
+    """One run. ticks, when given, receives (t_s, x_m, y_m, command) of every tick (the true
+    position before the tick and the command the loop held after it)."""
     task = scenario.task
     assert task is not None
     cfg = condition.config(config)
@@ -219,11 +231,13 @@ def run_condition(
         rig.advance_to(t)
         pose = rig.true_pose()
         if changing and k % round(1.0 / period) == 0 and k > 0:
-            operator.field = _field(scenario, cfg, t)
+            operator.field = operator_field(scenario, cfg, t)
         operator.observe(pose, shown)
         rec = loop.tick(t)
         rig.set_effort(operator.effort)
         shown = rec.command
+        if ticks is not None:
+            ticks.append((t, pose.x_m, pose.y_m, rec.command))
         trace.path_m += math.hypot(pose.x_m - prev.x_m, pose.y_m - prev.y_m)
         prev = pose
         if k % PATH_KEEP_EVERY == 0:
@@ -264,7 +278,7 @@ def run_condition(
         ),
         "reaction_s_mean": float(np.mean(stats.reaction_s)) if stats.reaction_s else None,
     }
-    return row, np.array(trace.points, dtype=np.float64)
+    return RunOutcome(row, np.array(trace.points, dtype=np.float64), operator)
 
 
 def _finite(x: float) -> float | None:
@@ -317,12 +331,12 @@ def run_world(
             "detail": scenario.source,
         }
     base = _with_scenario_planner(config, scenario)
-    field_ = _field(scenario, base, 0.0)
+    field_ = operator_field(scenario, base, 0.0)
     sim_seed = _derived_seed(task.seed, task.index, _SIM_STREAM)
     rows = []
     paths = {}
     for condition in conditions:
-        row, path = run_condition(
+        run = run_condition(
             scenario,
             config=base,
             condition=condition,
@@ -332,8 +346,8 @@ def run_world(
             field_=field_,
             optimal_m=optimal,
         )
-        rows.append({"index": task.index, **summary, **row})
-        paths[condition.name] = path
+        rows.append({"index": task.index, **summary, **run.row})
+        paths[condition.name] = run.path
     assert scenario.task is not None
     goal = (*scenario.task.goal_xy_m, scenario.task.goal_radius_m)
     return WorldRuns(summary, tuple(rows), paths, polygons, optimal_path, goal)
