@@ -88,6 +88,13 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         help="gestures arrive exactly after the reaction time (no classifier)",
     )
     p.add_argument("--examples", type=int, default=8, help="worlds in examples.png (default 8)")
+    p.add_argument(
+        "--world-length",
+        type=float,
+        default=WorldParams().length_m,
+        metavar="M",
+        help="how far ahead the goal of a generated world lies (default %(default)s m)",
+    )
     p.set_defaults(func=run)
 
 
@@ -174,7 +181,12 @@ def run(args: argparse.Namespace) -> int:
         config = replace(config, operator=replace(config.operator, error_model=False))
     conditions = parse_conditions(args.conditions)
     executor = Executor.parse(args.executor, args.jobs)
-    params = WorldParams(safe_distance_m=config.planner.safe_distance_m)
+    try:
+        params = WorldParams(
+            length_m=args.world_length, safe_distance_m=config.planner.safe_distance_m
+        )
+    except ValueError as err:
+        raise UserError(f"study: --world-length: {err}") from None
     tasks = _tasks(args, params)
     out_dir = Path(args.out)
     try:

@@ -137,7 +137,7 @@ def _run_dask(
         futures = client.map(run_task, list(tasks), payload=shared, pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         out: dict[int, WorldRuns] = {}
-        for future in as_completed(futures):
+        for future in as_completed(futures, loop=client.loop):
             result = future.result()
             out[index[future.key]] = result
             on_done(result)

@@ -199,7 +199,8 @@ def run_condition(
     optimal_m: float | None,
     ticks: list[tuple[float, float, float, Command]] | None = None,
 ) -> RunOutcome:
-    """One run. ticks, when given, receives (t_s, x_m, y_m, command) of every tick (the true
+    """One run; optimal_m: the shortest l_safe path to the goal's centre (None: unknown).
+    ticks, when given, receives (t_s, x_m, y_m, command) of every tick (the true
     position before the tick and the command the loop held after it)."""
     task = scenario.task
     assert task is not None
@@ -272,13 +273,21 @@ def run_condition(
         "avoiding_s": round(trace.avoid_ticks * period, 6),
         "boxed_in_s": round(trace.boxed_in * period, 6),
         "path_m": trace.path_m,
-        "path_ratio": trace.path_m / optimal_m if optimal_m else None,
+        "path_ratio": _ratio(trace.path_m, optimal_m, task.goal_radius_m),
         "final_goal_distance_m": math.hypot(
             final.x_m - task.goal_xy_m[0], final.y_m - task.goal_xy_m[1]
         ),
         "reaction_s_mean": float(np.mean(stats.reaction_s)) if stats.reaction_s else None,
     }
     return RunOutcome(row, np.array(trace.points, dtype=np.float64), operator)
+
+
+def _ratio(path_m: float, optimal_m: float | None, goal_radius_m: float) -> float | None:
+    """Path over the shortest l_safe path to the goal circle: the optimal path to its centre
+    less its radius (the run ends on entering the circle)."""
+    if optimal_m is None or optimal_m <= goal_radius_m:
+        return None
+    return path_m / (optimal_m - goal_radius_m)
 
 
 def _finite(x: float) -> float | None:

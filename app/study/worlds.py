@@ -66,8 +66,8 @@ class WorldParams:
     max_attempts: int = 100
 
     def __post_init__(self) -> None:
-        if not 2.0 <= self.length_m <= 50.0:
-            raise ValueError(f"length_m: expected 2 .. 50 m, got {self.length_m}")
+        if not 3.0 <= self.length_m <= 50.0:
+            raise ValueError(f"length_m: expected 3 .. 50 m, got {self.length_m}")
         if not 0.0 < self.robot_radius_m < self.safe_distance_m:
             raise ValueError(
                 f"safe_distance_m: expected more than robot_radius_m {self.robot_radius_m}, "
@@ -383,7 +383,7 @@ def _corridor(rng: np.random.Generator, p: WorldParams) -> _Draft:
     heading = 0.0
     point = np.array([-0.7, 0.0])
     centreline = [tuple(point)]
-    lengths = rng.uniform(2.0, 3.5, turns + 1)
+    lengths = rng.uniform(0.4, 0.7, turns + 1) * p.length_m
     lengths[0] += 0.7  # the start sits 0.7 m inside the first leg
     for k in range(turns + 1):
         d = np.array([math.cos(heading), math.sin(heading)])
@@ -491,12 +491,13 @@ def _trap(rng: np.random.Generator, p: WorldParams) -> _Draft:
     start = (0.0, 0.0)
     goal = (length, float(rng.uniform(-0.8, 0.8)))
     t = 0.2
-    x_open = float(rng.uniform(1.4, 2.2))
+    scale = p.length_m / 5.0  # positions and lengths along the way scale with the world
+    x_open = float(rng.uniform(1.4, 2.2)) * scale
     shape = "U" if rng.random() < 0.5 else "L"
     cy = float(rng.uniform(-0.3, 0.3))
     if shape == "U":
         inner = float(rng.uniform(1.2, 2.2))
-        depth = float(rng.uniform(0.8, 1.6))
+        depth = float(rng.uniform(0.8, 1.6)) * scale
         h = inner / 2
         xb = x_open + depth
         trap = np.array(
@@ -514,7 +515,7 @@ def _trap(rng: np.random.Generator, p: WorldParams) -> _Draft:
         detail = f"U, {inner:.2f} m wide, {depth:.2f} m deep"
     else:
         bar = float(rng.uniform(1.6, 2.6))
-        leg = float(rng.uniform(0.8, 1.4))
+        leg = float(rng.uniform(0.8, 1.4)) * scale
         xb = x_open + leg
         sign = 1.0 if rng.random() < 0.5 else -1.0
         lo, hi = cy - bar / 2, cy + bar / 2

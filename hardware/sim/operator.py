@@ -12,7 +12,11 @@ What it knows and does (issue 15):
   one of forward, backward, left, right that gains most (ties in that order). When none gains
   `min_rate` even over a quarter of the lookahead it asks for stop. Inside `min_clearance_m` of
   an obstacle (where the field has no value) it backs off: the direction that gains most
-  clearance.
+  clearance. And it watches the robot, not only the command: when the robot has got farther
+  from the goal (along the way) by `regress_m` than it was at its best in the last
+  `regress_window_s`, the command in force is not working (the robot follows an outline away
+  from the goal, say), and it picks the best of the other directions; a new direction is a new
+  command line, which restarts the planner's avoidance.
 - It issues the choice after a reaction time drawn from a lognormal distribution (median
   `reaction_median_s`, log-space standard deviation `reaction_sigma`), through the same channel
   a person uses. With the error model on, the direction arm performs the gesture: its raw EMG
@@ -76,6 +80,8 @@ class OperatorParams:
     lookahead_m: float = 0.3
     keep_rate: float = 0.34
     min_rate: float = 0.05
+    regress_m: float = 0.1
+    regress_window_s: float = 2.0
     min_clearance_m: float = 0.25
     field_cell_m: float = 0.1
     field_penalty: float = 50.0
@@ -102,6 +108,8 @@ _RANGES: Mapping[str, tuple[float, float]] = {
     "lookahead_m": (0.05, 5.0),
     "keep_rate": (0.0, 1.0),
     "min_rate": (0.0, 1.0),
+    "regress_m": (0.01, 10.0),
+    "regress_window_s": (0.1, 60.0),
     "min_clearance_m": (0.0, 2.0),
     "field_cell_m": (0.02, 0.5),
     "field_penalty": (0.0, 100.0),
@@ -310,6 +318,7 @@ class SimOperator:
         self._start_s = 0.0
         self._next_look_s = 0.0
         self._last_read_s: float | None = None
+        self._history: list[tuple[float, float]] = []  # (t, distance to the goal) at looks
         self.effort = params.effort_far
 
     # -- the device side ------------------------------------------------------------------
@@ -343,18 +352,20 @@ class SimOperator:
             out[command] = (here - there) / step_m if math.isfinite(there) else -math.inf
         return out
 
-    def choose(self, pose: Pose2D, shown: Command) -> Command:
-        """The command the operator wants now (the shown one when it keeps it)."""
+    def choose(self, pose: Pose2D, shown: Command, *, failing: bool = False) -> Command:
+        """The command the operator wants now (the shown one when it keeps it); failing: the
+        shown command is not getting the robot closer, so it is not a candidate."""
         p = self.params
         x, y = pose.x_m, pose.y_m
         if not math.isfinite(self.field.value(x, y)):
             return self._back_off(x, y)
         gains = self._gains(x, y, p.lookahead_m)
-        if shown in gains and gains[shown] >= p.keep_rate:
+        if not failing and shown in gains and gains[shown] >= p.keep_rate:
             return shown
+        candidates = [c for c in DIRECTIONS if not (failing and c is shown)]
         for step in (p.lookahead_m, p.lookahead_m / 2.0, p.lookahead_m / 4.0):
             gains = self._gains(x, y, step)
-            best = max(DIRECTIONS, key=lambda c: gains[c])  # first of equals wins
+            best = max(candidates, key=lambda c: gains[c])  # first of equals wins
             if gains[best] >= p.min_rate:
                 return best
         return Command.STOP
@@ -399,11 +410,24 @@ class SimOperator:
                 self._relax(now_s)
         return out
 
+    def _regressing(self, now_s: float) -> bool:
+        """The robot is farther from the goal than at its best in the last regress_window_s."""
+        p = self.params
+        value = self.field.value(self._pose.x_m, self._pose.y_m)
+        history = [(t, v) for t, v in self._history if now_s - t <= p.regress_window_s + 1e-9]
+        history.append((now_s, value))
+        self._history = history
+        best = min(v for _, v in history)
+        return math.isfinite(value) and value > best + p.regress_m
+
     def _look(self, now_s: float) -> None:
         p = self.params
         self._next_look_s = now_s + p.recheck_s
         self.effort = self._effort_for(self._pose)
-        wanted = self.choose(self._pose, self._shown)
+        failing = self._shown in _UNIT and self._regressing(now_s)
+        wanted = self.choose(self._pose, self._shown, failing=failing)
+        if failing:
+            self._history = []
         if wanted is self._shown:
             return
         rt = sample_reaction_s(p, self._rt_rng)
