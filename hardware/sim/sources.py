@@ -12,6 +12,7 @@ so a demo can run on a monotonic wall clock; every stamp the twins emit is in th
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 import threading
@@ -26,6 +27,7 @@ from hardware.sim.world import World
 # Collision clearance is sampled at least this often while advancing (and at every call).
 _CLEARANCE_CHECK_PERIOD_S = 0.05
 _BOUNDARY_SLACK = 1e-9
+_BOUND_SLACK_M = 1e-9  # far above the rounding of the clearance arithmetic
 
 
 class SimError(RuntimeError):
@@ -39,6 +41,13 @@ class Simulation:
     at that instant; when one advance crosses several boundaries only the newest is taken (the
     sources only ever return the newest). Collisions are judged on the true pose with a circle
     footprint of footprint_radius_m.
+
+    The clearance is a 1-Lipschitz function of the robot's position (a signed distance), and
+    moves no faster than the fastest obstacle in time: after an exact evaluation c0 at (p0, t0),
+    c(p, t) >= c0 - |p - p0| - v_max (t - t0) until the obstacle set changes. A step whose bound
+    stays above the smallest clearance so far can neither lower it nor be a collision, so it is
+    not evaluated; min_clearance_m and first_collision_s are exactly those of checking every
+    step.
     """
 
     def __init__(
@@ -68,6 +77,10 @@ class Simulation:
         # for the pose the step has just checked.
         self._clearance_key: tuple[object, float, float, float, float] | None = None
         self._clearance_value = math.inf
+        # the last exact step evaluation: (world, x, y, t, clearance), and per world the fastest
+        # obstacle speed and the sorted times at which obstacles appear
+        self._bound: tuple[World, float, float, float, float] | None = None
+        self._world_motion: tuple[World, float, list[float]] | None = None
         self._min_clearance_m = self.collision_clearance_m()
         self._first_collision_s: float | None = (
             self.robot.t_s if self._min_clearance_m < 0.0 else None
@@ -148,8 +161,38 @@ class Simulation:
             self.robot.step(min(_CLEARANCE_CHECK_PERIOD_S, target_s - self.robot.t_s))
             self._record_clearance()
 
+    def _motion(self) -> tuple[float, list[float]]:
+        """(fastest obstacle speed, sorted appear times) of the current world, cached."""
+        cached = self._world_motion
+        if cached is None or cached[0] is not self.world:
+            obstacles = self.world.obstacles
+            speed = max((math.hypot(*o.velocity_mps) for o in obstacles), default=0.0)
+            appear = sorted(o.appear_s for o in obstacles)
+            cached = (self.world, float(speed), appear)
+            self._world_motion = cached
+        return cached[1], cached[2]
+
+    def _cannot_lower_minimum(self) -> bool:
+        """The Lipschitz bound from the last exact evaluation keeps this step's clearance above
+        the smallest so far (see the class docstring)."""
+        bound = self._bound
+        if bound is None or bound[0] is not self.world:
+            return False
+        _, x0, y0, t0, c0 = bound
+        t = self.robot.t_s
+        speed, appear = self._motion()
+        if appear and bisect.bisect_right(appear, t) != bisect.bisect_right(appear, t0):
+            return False  # an obstacle appeared since
+        pose = self.robot.true_pose
+        lower = c0 - math.hypot(pose.x_m - x0, pose.y_m - y0) - speed * (t - t0)
+        return lower > self._min_clearance_m + _BOUND_SLACK_M
+
     def _record_clearance(self) -> None:
+        if self._cannot_lower_minimum():
+            return
         clearance = self.collision_clearance_m()
+        pose = self.robot.true_pose
+        self._bound = (self.world, pose.x_m, pose.y_m, self.robot.t_s, clearance)
         if clearance < self._min_clearance_m:
             self._min_clearance_m = clearance
         if clearance < 0.0 and self._first_collision_s is None:
