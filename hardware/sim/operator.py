@@ -36,18 +36,19 @@ from it, so changing how many segments a run draws does not move its reaction ti
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from core.command import GESTURE_COMMAND, Command
-from core.gestures import DEFAULT_COMMAND_MAP, LdaModel, PostParams
+from core.gestures import DEFAULT_COMMAND_MAP, GestureDecoder, LdaModel, PostParams
 from core.paths import GoalField
 from core.types import EmgChunk, Gesture, GestureEvent, GestureOrigin, Pose2D
-from hardware.classifier_source import ClassifierGestureSource
 
 DIRECTIONS: tuple[Command, ...] = (Command.FORWARD, Command.LEFT, Command.BACKWARD, Command.RIGHT)
 """Tie order of the four direction commands."""
@@ -144,12 +145,26 @@ class SegmentUse:
     at: int
 
 
+@dataclass(frozen=True, slots=True)
+class _ArmState:
+    next_k: int
+    class_name: str
+    pending: tuple[tuple[int, str], ...]
+    segment: RecordedSegment | None
+    cursor: int
+    n_used: int
+    last_use: SegmentUse | None
+    rng_state: dict[str, Any]
+
+
 class RecordedArm:
     """An `EmgSource` that plays real recorded segments of the class being performed.
 
     Sample k is stamped k / 200 s (the loop's clock, from 0). `perform(class, t_s)` switches the
-    class from the first sample stamped at or after t_s. Each segment starts at a random offset
-    in its first half and, when it runs out, the next segment of the class is drawn.
+    class from the first sample stamped at or after t_s (`perform_at` names the sample). Each
+    segment starts at a random offset in its first half and, when it runs out, the next segment
+    of the class is drawn. `produce(n)` hands out the next n samples without stamps;
+    `state()` / `restore(state)` rewind it (with its generator) to replay a stretch.
     """
 
     def __init__(
@@ -171,7 +186,7 @@ class RecordedArm:
         self._rng = rng
         self._next_k = 0
         self._class = rest_class
-        self._pending: tuple[int, str] | None = None
+        self._pending: list[tuple[int, str]] = []  # (from sample, class), sorted
         self._segment: RecordedSegment | None = None
         self._cursor = 0
         self._last_sample_s: float | None = None
@@ -185,15 +200,50 @@ class RecordedArm:
         return self._last_sample_s
 
     @property
+    def next_sample(self) -> int:
+        """Index of the next sample to be produced."""
+        return self._next_k
+
+    @property
     def performing(self) -> str:
-        return self._pending[1] if self._pending is not None else self._class
+        """The class the arm performs after its scheduled switches."""
+        return self._pending[-1][1] if self._pending else self._class
 
     def perform(self, class_name: str, t_s: float) -> None:
         """Play class_name from the first sample stamped at or after t_s."""
+        self.perform_at(class_name, math.ceil(t_s * SAMPLE_RATE_HZ - 1e-9))
+
+    def perform_at(self, class_name: str, k: int) -> None:
+        """Play class_name from sample k on (not before the next sample); switches scheduled at
+        or after k are replaced."""
         if class_name not in self._segments:
             raise ValueError(f"RecordedArm: no segments of class {class_name!r}")
-        k = max(self._next_k, math.ceil(t_s * SAMPLE_RATE_HZ - 1e-9))
-        self._pending = (k, class_name)
+        k = max(self._next_k, k)
+        self._pending = [(j, c) for j, c in self._pending if j < k]
+        self._pending.append((k, class_name))
+
+    def state(self) -> _ArmState:
+        return _ArmState(
+            self._next_k,
+            self._class,
+            tuple(self._pending),
+            self._segment,
+            self._cursor,
+            len(self.used),
+            self.used[-1] if self.used else None,
+            dict(self._rng.bit_generator.state),
+        )
+
+    def restore(self, state: _ArmState) -> None:
+        self._next_k = state.next_k
+        self._class = state.class_name
+        self._pending = list(state.pending)
+        self._segment = state.segment
+        self._cursor = state.cursor
+        del self.used[state.n_used :]
+        if state.last_use is not None:
+            self.used[-1] = state.last_use
+        self._rng.bit_generator.state = state.rng_state
 
     def _draw(self, at: int) -> None:
         segs = self._segments[self._class]
@@ -221,27 +271,120 @@ class RecordedArm:
             n -= m
         return np.concatenate(out) if len(out) != 1 else out[0]
 
+    def produce(self, n: int) -> NDArray[np.int16]:
+        """The next n samples (n, 8), switching class where scheduled."""
+        parts = []
+        while n > 0:
+            if self._pending and self._pending[0][0] <= self._next_k:
+                self._class = self._pending.pop(0)[1]
+                self._segment = None
+            stop = n
+            if self._pending:
+                stop = min(n, self._pending[0][0] - self._next_k)
+            parts.append(self._take(stop))
+            n -= stop
+        if not parts:
+            return np.zeros((0, 8), dtype=np.int16)
+        return np.concatenate(parts) if len(parts) != 1 else parts[0]
+
     def read_emg(self, now_s: float) -> EmgChunk:
         due = math.floor(now_s * SAMPLE_RATE_HZ + 1e-6) + 1
         n = due - self._next_k
         if n <= 0:
             return EmgChunk.empty()
         k0 = self._next_k
-        parts = []
-        while n > 0:
-            if self._pending is not None and self._pending[0] <= self._next_k:
-                self._class = self._pending[1]
-                self._pending = None
-                self._segment = None
-            stop = n
-            if self._pending is not None:
-                stop = min(n, self._pending[0] - self._next_k)
-            parts.append(self._take(stop))
-            n -= stop
-        samples = np.concatenate(parts) if len(parts) != 1 else parts[0]
+        samples = self.produce(n)
         stamps = np.arange(k0, self._next_k) / SAMPLE_RATE_HZ
         self._last_sample_s = float(stamps[-1])
         return EmgChunk(stamps, samples)
+
+
+class LookaheadClassifier:
+    """The trained classifier (`core.gestures.GestureDecoder`) on a `RecordedArm`, decided
+    ahead.
+
+    Live, the classifier decodes each tick's 10 new samples. The arm's future is known until the
+    operator changes what it performs, so this decodes `lookahead_samples` beyond the read in
+    one push (the decoder's windows lie on the same grid whatever the chunking) and hands each
+    command out at the first read at or after the last sample of the window that issued it,
+    stamped there, exactly as `hardware.classifier_source.ClassifierGestureSource` does. A change
+    of plan inside the decoded stretch (`perform`) rewinds the decoder and the arm to the start
+    of that stretch, replays it up to the change and continues with the new plan; commands that
+    were already handed out are not handed out again. lookahead_samples = 0 decodes each read's
+    samples as they come.
+    """
+
+    def __init__(
+        self,
+        arm: RecordedArm,
+        model: LdaModel,
+        *,
+        post: PostParams | None = None,
+        command_map: Mapping[str, str] = DEFAULT_COMMAND_MAP,
+        lookahead_samples: int = 100,
+    ) -> None:
+        self.arm = arm
+        self._model = model
+        self._decoder = GestureDecoder(model, post=post, command_map=command_map)
+        self._lookahead = int(lookahead_samples)
+        self._horizon = 0  # samples decoded
+        self._delivered = 0  # samples up to which commands were handed out
+        self._events: list[tuple[int, Gesture]] = []  # (window's last sample, gesture)
+        self._snap: tuple[int, GestureDecoder, _ArmState, list[tuple[int, Gesture]]] | None = None
+        self._since_snap: list[tuple[str, int]] = []  # switches scheduled after the snapshot
+
+    def _copy(self, decoder: GestureDecoder) -> GestureDecoder:
+        return copy.deepcopy(decoder, {id(self._model): self._model})
+
+    def _decode(self, upto: int) -> None:
+        samples = self.arm.produce(upto - self._horizon)
+        for d in self._decoder.push(samples):
+            if d.new_command:
+                self._events.append((d.end_sample - 1, _COMMAND_GESTURE[d.command]))
+        self._horizon = upto
+
+    def read_gestures(self, now_s: float) -> list[GestureEvent]:
+        due = math.floor(now_s * SAMPLE_RATE_HZ + 1e-6) + 1
+        if due > self._horizon:
+            if self._lookahead > 0:
+                self._snap = (
+                    self._horizon,
+                    self._copy(self._decoder),
+                    self.arm.state(),
+                    list(self._events),
+                )
+                self._since_snap = []
+            self._decode(due + self._lookahead)
+        out = [
+            GestureEvent(k / SAMPLE_RATE_HZ, g, GestureOrigin.CLASSIFIER)
+            for k, g in self._events
+            if k < due
+        ]
+        self._events = [(k, g) for k, g in self._events if k >= due]
+        self._delivered = max(self._delivered, due)
+        return out
+
+    def perform(self, class_name: str, t_s: float) -> None:
+        """Perform class_name from the first sample stamped at or after t_s (never before the
+        samples already handed out)."""
+        k = max(self._delivered, math.ceil(t_s * SAMPLE_RATE_HZ - 1e-9))
+        self._since_snap.append((class_name, k))
+        if k >= self._horizon or self._snap is None:
+            self.arm.perform_at(class_name, k)
+            return
+        start, decoder, arm_state, events = self._snap
+        horizon = self._horizon
+        self._decoder = self._copy(decoder)
+        self.arm.restore(arm_state)
+        self._events = list(events)
+        self._horizon = start
+        for name, at in self._since_snap:  # every change of plan since, in order
+            self.arm.perform_at(name, at)
+        self._decode(horizon)
+        self._events = [(j, g) for j, g in self._events if j >= self._delivered]
+
+
+_COMMAND_GESTURE: Mapping[str, Gesture] = {c.value: g for c, g in COMMAND_GESTURE.items()}
 
 
 @dataclass
@@ -285,6 +428,7 @@ class SimOperator:
         post: PostParams | None = None,
         command_map: Mapping[str, str] = DEFAULT_COMMAND_MAP,
         robot_radius_m: float = 0.2,
+        lookahead_samples: int = 100,
         name: str = "operator",
     ) -> None:
         self.name = name
@@ -293,15 +437,19 @@ class SimOperator:
         self.field = field_
         reaction_seq, segment_seq = np.random.SeedSequence(seed).spawn(2)
         self._rt_rng = np.random.default_rng(reaction_seq)
-        self.classifier: ClassifierGestureSource | None = None
+        self.classifier: LookaheadClassifier | None = None
         self.arm: RecordedArm | None = None
         self._class_of: dict[Command, str] = {}
         if params.error_model:
             if model is None or segments is None:
                 raise ValueError("SimOperator: the error model needs a classifier and recordings")
             self.arm = RecordedArm(segments, rng=np.random.default_rng(segment_seq))
-            self.classifier = ClassifierGestureSource(
-                self.arm, model=model, post=post, command_map=command_map, name="classifier"
+            self.classifier = LookaheadClassifier(
+                self.arm,
+                model,
+                post=post,
+                command_map=command_map,
+                lookahead_samples=lookahead_samples,
             )
             for command in DIRECTIONS:
                 names = [c for c in model.class_names if command_map.get(c) == command.value]
@@ -435,6 +583,9 @@ class SimOperator:
         self._intent = wanted
         self._start_s = now_s + rt
         self._state = _State.REACTING
+        if self.classifier is not None and wanted is not Command.STOP:
+            # the arm will perform it from then on (known now: nothing changes it meanwhile)
+            self.classifier.perform(self._class_of[wanted], self._start_s)
 
     def _begin(self, out: list[GestureEvent]) -> None:
         intent = self._intent
@@ -450,12 +601,12 @@ class SimOperator:
             out.append(GestureEvent(self._start_s, gesture, GestureOrigin.CLASSIFIER))
             self._finish()
             return
-        self.arm.perform(self._class_of[intent], self._start_s)
-        self._state = _State.PERFORMING
+        self._state = _State.PERFORMING  # the arm started at _start_s (scheduled in _look)
 
     def _relax(self, now_s: float) -> None:
-        assert self.arm is not None
-        self.arm.perform("rest", now_s)
+        assert self.classifier is not None
+        # from the first sample after now (those up to now are already performed)
+        self.classifier.perform("rest", now_s + 0.5 / SAMPLE_RATE_HZ)
         self._finish()
 
     def _finish(self) -> None:

@@ -12,7 +12,9 @@ from core.command import Command
 from core.gestures import FeatureParams, LdaModel, features, windows
 from core.paths import GoalField
 from core.types import GestureOrigin, Pose2D
+from hardware.classifier_source import ClassifierGestureSource
 from hardware.sim.operator import (
+    LookaheadClassifier,
     OperatorParams,
     RecordedArm,
     RecordedSegment,
@@ -163,3 +165,45 @@ def test_the_error_model_performs_through_the_classifier() -> None:
     assert len(arrivals) == 1 and 0.35 <= arrivals[0] <= 0.8
     assert op.stats.gestures == 1 and op.stats.wrong == 0 and op.stats.missed == 0
     assert op.arm is not None and op.arm.performing == "rest"  # relaxed once it was shown
+
+
+def synthetic_model(segments: dict[str, list[RecordedSegment]]) -> LdaModel:
+    fp = FeatureParams()
+    names = ["fist", "fingers_spread", "rest", "wave_in", "wave_out"]
+    xs, ys = [], []
+    for i, name in enumerate(names):
+        src = segments.get(name, segments["rest"])
+        f = features(windows(np.concatenate([s.samples for s in src]), fp), fp)
+        xs.append(f + (0 if name in ("fist", "rest") else 50.0))
+        ys.append(np.full(f.shape[0], i))
+    return LdaModel.fit(
+        np.concatenate(xs), np.concatenate(ys), class_names=names, feature_params=fp
+    )
+
+
+@pytest.mark.parametrize("lookahead", [0, 37, 100])
+def test_deciding_ahead_hands_out_what_the_live_classifier_issues(lookahead: int) -> None:
+    # The same arm plan, decided live by the real classifier source (10 samples a read) and by
+    # the lookahead classifier: the same commands, stamped alike, handed out at the same reads.
+    segments = synthetic_segments()
+    model = synthetic_model(segments)
+    live_arm = RecordedArm(segments, rng=np.random.default_rng(4))
+    live = ClassifierGestureSource(live_arm, model=model)
+    ahead = LookaheadClassifier(
+        RecordedArm(segments, rng=np.random.default_rng(4)), model, lookahead_samples=lookahead
+    )
+    plan = np.random.default_rng(8)
+    seen_live, seen_ahead = [], []
+    name = "rest"
+    for k in range(800):  # 40 s: fist and rest in turn, switched now or a little ahead
+        t = 0.05 * k
+        if plan.random() < 0.08:
+            name = "fist" if name == "rest" else "rest"
+            at = t + float(plan.choice([0.0, 0.02, 0.3, 0.7]))
+            live_arm.perform(name, at)
+            ahead.perform(name, at)
+        seen_live += [(t, e) for e in live.read_gestures(t)]
+        seen_ahead += [(t, e) for e in ahead.read_gestures(t)]
+    assert len(seen_live) >= 8
+    assert seen_ahead == seen_live
+    assert ahead.arm.used == live_arm.used or lookahead > 0
