@@ -226,8 +226,8 @@ def plot_success_vs_density(
                 low, high = wilson_interval(wins, len(sel))
                 xs.append(float(np.mean([r["density"] for r in sel])))
                 ys.append(wins / len(sel))
-                lo.append(ys[-1] - low)
-                hi.append(high - ys[-1])
+                lo.append(max(0.0, ys[-1] - low))
+                hi.append(max(0.0, high - ys[-1]))
             ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, color=COLOURS[k % 6], label=c)
         ax.set_xlabel("clutter density (covered fraction of the field)")
         ax.set_ylabel("success rate")
@@ -246,8 +246,8 @@ def plot_success_vs_density(
             rate = wins / len(sel) if sel else 0.0
             low, high = wilson_interval(wins, len(sel))
             rates.append(rate)
-            errs[0].append(rate - low)
-            errs[1].append(high - rate)
+            errs[0].append(max(0.0, rate - low))
+            errs[1].append(max(0.0, high - rate))
         x = np.arange(len(kinds)) + (k - (len(conditions) - 1) / 2) * width
         bx.bar(x, rates, width, yerr=errs, capsize=2, color=COLOURS[k % 6], label=c)
     bx.set_xticks(np.arange(len(kinds)), kinds)

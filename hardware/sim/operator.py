@@ -10,7 +10,8 @@ What it knows and does (issue 15):
   now in force is kept while moving that way still brings the robot closer to the goal along
   the way by at least `keep_rate` per metre over the next `lookahead_m`; otherwise it picks the
   one of forward, backward, left, right that gains most (ties in that order). When none gains
-  `min_rate` even over a quarter of the lookahead it asks for stop. Inside `min_clearance_m` of
+  `min_rate` even over a quarter of the lookahead it takes the least bad one, and asks for
+  stop only when every direction runs into an obstacle. Inside `min_clearance_m` of
   an obstacle (where the field has no value) it backs off: the direction that gains most
   clearance. And it watches the robot, not only the command: when the robot has got farther
   from the goal (along the way) by `regress_m` than it was at its best in the last
@@ -516,7 +517,9 @@ class SimOperator:
             best = max(candidates, key=lambda c: gains[c])  # first of equals wins
             if gains[best] >= p.min_rate:
                 return best
-        return Command.STOP
+        # Where the way runs diagonally through a narrow gap every axis may climb the field a
+        # little: the least bad direction still moves on; stop only when every one is blocked.
+        return best if math.isfinite(gains[best]) else Command.STOP
 
     def _back_off(self, x: float, y: float) -> Command:
         """Inside min_clearance_m: the direction that gains the most clearance."""
