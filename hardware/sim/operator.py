@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -334,8 +335,19 @@ class LookaheadClassifier:
         self._snap: tuple[int, GestureDecoder, _ArmState, list[tuple[int, Gesture]]] | None = None
         self._since_snap: list[tuple[str, int]] = []  # switches scheduled after the snapshot
 
-    def _copy(self, decoder: GestureDecoder) -> GestureDecoder:
-        return copy.deepcopy(decoder, {id(self._model): self._model})
+    @staticmethod
+    def _copy(decoder: GestureDecoder) -> GestureDecoder:
+        """A copy that decodes on independently: the decoder and its post-processor shallow,
+        their containers copied (arrays are replaced by push, never written in place; the
+        model is shared)."""
+        new = copy.copy(decoder)
+        post = copy.copy(decoder.post)
+        for obj in (new, post):
+            for name, value in vars(obj).items():
+                if isinstance(value, deque | list | dict):
+                    setattr(obj, name, copy.copy(value))
+        new.post = post
+        return new
 
     def _decode(self, upto: int) -> None:
         samples = self.arm.produce(upto - self._horizon)
