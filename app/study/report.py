@@ -178,7 +178,9 @@ def write_markdown(
     lines += ["## Per condition", "", *headline_table(summary, extra), ""]
     lines += [
         "Success: the robot's centre inside the goal circle within the time limit without a "
-        "collision. Times and path ratios are over successful runs; gestures are the operator's "
+        "collision. Times and path ratios are over successful runs (path / optimal: the path "
+        "driven over the shortest path to the goal circle that keeps l_safe from every "
+        "obstacle); gestures are the operator's "
         "performances (workload), wrong the classifier's commands that were not the one "
         "intended, missed the performances that ended without the command shown; safety stop "
         "is the time the safety stage cut a commanded motion.",
