@@ -22,9 +22,11 @@ What it knows and does (issue 15):
   `reaction_median_s`, log-space standard deviation `reaction_sigma`), through the same channel
   a person uses. With the error model on, the direction arm performs the gesture: its raw EMG
   is real recorded segments of that class (`RecordedSegment`, files the classifier was not
-  trained on) and runs through the trained classifier (`hardware.classifier_source`), so the
-  command arrives after the classifier's vote and hold, or wrong, or not at all, as often as
-  the real classifier makes it so. It holds the gesture until the console shows the command,
+  trained on) and runs through the trained classifier (`core.gestures.GestureDecoder`, decided
+  ahead by `LookaheadClassifier`, which hands out what the live classifier source
+  `hardware.classifier_source` would, at the same reads), so the command arrives after the
+  classifier's vote and hold, or wrong, or not at all, as often as the real classifier makes
+  it so. It holds the gesture until the console shows the command,
   at most `hold_max_s`, then relaxes (rest EMG, also real and also classified: a false command
   at rest counts too). With the error model off the gesture arrives at the end of the reaction
   time, exactly. Stop is the armband's own double tap (absent from the recordings), error-free.
