@@ -66,6 +66,8 @@ PRODUCT = ("app", "core", "hardware")
 FUNCTION_LEVEL_IMPORTS: dict[tuple[str, str], str] = {
     ("app/bench/mpc.py", "cvxpy"): "the optional `bench` extra; importing it takes seconds, "
     "which every `semg` command would pay",
+    ("app/study/executor.py", "dask.distributed"): "the optional `study` extra, needed only "
+    "by `semg study --executor dask:ADDRESS`; importing it takes seconds",
 }
 """(file, imported module) -> why this import sits inside a function."""
 

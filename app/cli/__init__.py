@@ -12,6 +12,7 @@ Layout of app/: command modules apart from the services they call.
     app/replay.py          replay_recording, analyse_scans              (semg replay)
     app/report.py          write_report, write_comparison               (semg report)
     app/soak.py            run_soak                                     (semg soak)
+    app/study/             worlds, conditions, runner, executor, stats  (semg study)
 
 `semg emulate` and `semg devices` call hardware.*.emulator, hardware.hil and the drivers
 directly. Services know nothing of argparse and never import a command module; other modules
@@ -27,7 +28,7 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from app.cli import bench, console, gestures, hardware, replay, report, run, soak
+from app.cli import bench, console, gestures, hardware, replay, report, run, soak, study
 from app.cli.parser import OneLineParser
 from app.errors import UserError
 
@@ -40,6 +41,7 @@ _SUBCOMMANDS: tuple[ModuleType, ...] = (
     report,
     hardware,
     soak,
+    study,
 )
 """The subcommand modules, in help order."""
 
