@@ -26,7 +26,9 @@ A new driver subclasses `Driver`, calls `super().__init__(name, clock=..., backo
 implements `_open_device()` (connect or raise its own error type naming the port and what was
 expected) and `_close_device()` (stop the device, release the port; never raises), and stamps
 samples under `self._lock`. Opening and closing stay the driver's decision: the base runs the
-hooks and keeps `is_open`, it does not refuse a second `open()`.
+hooks and keeps `is_open`, it does not refuse a second `open()`. A device that streams on a
+serial port once started subclasses `hardware.port.StreamingSerialDriver`, which adds the start
+sequence, the reader thread and its stall detection.
 """
 
 from __future__ import annotations

@@ -1,25 +1,25 @@
 """OpenBCI Cyton driver over pyserial: an `EmgSource` of 8 channels in volts at 250 Hz.
 
-open() runs the start sequence in the caller's thread (so it can refuse with one clear line):
-`s` (stop, in case the board is still streaming from an earlier session), flush, `v` (soft
-reset) and wait for the text ending in `$$$`, then `b` (start streaming). A reader thread then
-owns the port: it feeds the bytes to `CytonDecoder`, converts the counts to volts from the gain
-(4.5 V / gain / (2^23 - 1) a count) and keeps them, stamped on the loop's clock, until
-`read_emg` takes them.
+A `hardware.port.StreamingSerialDriver`: open() runs the start sequence in the caller's thread
+(so it can refuse with one clear line): `s` (stop, in case the board is still streaming from an
+earlier session), flush, `v` (soft reset) and wait for the text ending in `$$$`, then `b` (start
+streaming). The reader thread then feeds the bytes to `CytonDecoder`, converts the counts to
+volts from the gain (4.5 V / gain / (2^23 - 1) a count) and keeps them, stamped on the loop's
+clock, until `read_emg` takes them.
 
 Stamps: the packets of one read get the loop-clock time of that read for the newest and 1/250 s
 less for each sample before it, counting the lost ones (a lost packet leaves its slot empty, so
 the stamps show the gap). Stamps never go backwards.
 
-If the port vanishes (I/O error) or no byte arrives for stall_timeout_s, the driver marks itself
-disconnected (last_sample_s stops advancing, the loop sees the EMG stale and stops the robot)
-and retries the whole start sequence with back-off (0.2 s doubling to 2 s). close() sends `s`.
+If the port vanishes (I/O error) or no byte arrives for stall_timeout_s, the link is lost
+(last_sample_s stops advancing, the loop sees the EMG stale and stops the robot) and the base
+retries the whole start sequence with back-off. After a reconnect the decoder forgets the
+packet counter, so a board restarted at sample 0 is not counted as a loss. close() sends `s`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -42,11 +42,9 @@ from hardware.cyton.codec import (
     DecoderStats,
     volts_per_count,
 )
-from hardware.myo.driver import ReconnectBackoff
-from hardware.port import PORT_ERRORS
+from hardware.device import Backoff, LinkStats
+from hardware.port import StreamingSerialDriver
 
-_READ_TIMEOUT_S = 0.02  # the reader thread's poll period (also bounds close() latency)
-_READ_CHUNK = 16384
 _STOP_SETTLE_S = 0.05  # let a streaming board finish its packet after `s` before flushing
 CHANNEL_LABELS = tuple(f"EXG{i}" for i in range(1, N_CHANNELS + 1))
 
@@ -56,23 +54,22 @@ class CytonError(Exception):
 
 
 @dataclass(frozen=True, slots=True)
-class CytonStats:
-    connected: bool
-    reconnects: int
+class CytonStats(LinkStats):
     samples: int  # delivered to the buffer since open()
     overflowed: int  # dropped because nobody read them for buffer_s
     decoder: DecoderStats
-    last_error: str | None
     banner: str  # the board's answer to the soft reset
 
 
-class CytonDriver:
+class CytonDriver(StreamingSerialDriver):
     """A Cyton as an EmgSource. The constructor only stores parameters; open() connects.
 
     gain: the ADS1299 gain the board is set to (24 after a reset); clock: the loop's clock;
     buffer_s: samples kept for read_emg at most this long (older ones are dropped, counted).
     """
 
+    DEVICE = "Cyton"
+    ERROR = CytonError
     sample_rate_hz = SAMPLE_RATE_HZ
 
     def __init__(
@@ -84,7 +81,7 @@ class CytonDriver:
         reset_timeout_s: float = 2.0,
         stall_timeout_s: float = 1.0,
         buffer_s: float = 10.0,
-        backoff: ReconnectBackoff | None = None,
+        backoff: Backoff | None = None,
         clock: Callable[[], float] = time.monotonic,
         name: str = "cyton",
     ) -> None:
@@ -98,29 +95,24 @@ class CytonDriver:
         ):
             if not 0.0 < value <= 600.0:
                 raise ValueError(f"CytonDriver {what}={value}: must be in (0, 600] s")
-        self.port_url = port_url
+        super().__init__(
+            name,
+            port_url=port_url,
+            baudrate=baudrate,
+            write_timeout_s=reset_timeout_s,
+            stall_timeout_s=stall_timeout_s,
+            clock=clock,
+            backoff=backoff if backoff is not None else Backoff(),
+        )
         self.gain = gain
-        self.baudrate = baudrate
         self.reset_timeout_s = reset_timeout_s
-        self.stall_timeout_s = stall_timeout_s
-        self.backoff = backoff if backoff is not None else ReconnectBackoff()
-        self.name = name
-        self._clock = clock
         self._max_buffered = round(buffer_s * SAMPLE_RATE_HZ)
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._port: serial.SerialBase | None = None
         self._decoder = CytonDecoder()
         self._chunks: deque[tuple[NDArray[np.float64], NDArray[np.float64]]] = deque()
         self._buffered = 0
-        self._last_sample_s: float | None = None
         self._last_stamp = -np.inf
-        self._connected = False
-        self._reconnects = 0
         self._samples = 0
         self._overflowed = 0
-        self._last_error: str | None = None
         self._banner = ""
 
     # --- Device -----------------------------------------------------------------------------
@@ -132,45 +124,6 @@ class CytonDriver:
             channel_labels=CHANNEL_LABELS,
             name=self.name,
         )
-
-    def open(self) -> None:
-        """Reset the board and start streaming; CytonError if it does not answer."""
-        if self._thread is not None:
-            return
-        port, leftover = self._connect()
-        self._port = port
-        self._decoder.reset()
-        self._ingest(leftover)
-        with self._lock:
-            self._connected = True
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"{self.name}-reader", daemon=True)
-        self._thread.start()
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        port, self._port = self._port, None
-        if port is not None:
-            with contextlib.suppress(Exception):
-                port.write(Command.STOP.value)
-                port.flush()
-            self._abandon(port)
-        with self._lock:
-            self._connected = False
-
-    def __enter__(self) -> CytonDriver:
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def last_sample_s(self) -> float | None:
-        with self._lock:
-            return self._last_sample_s
 
     def read_emg(self, now_s: float) -> EmgChunk:
         """Every sample since the previous call: stamps (n,) loop clock, volts (n, 8) float64."""
@@ -190,29 +143,19 @@ class CytonDriver:
             return CytonStats(
                 connected=self._connected,
                 reconnects=self._reconnects,
+                last_error=self._last_error,
+                next_retry_s=None if self._connected else self._reconnect.next_attempt_s,
                 samples=self._samples,
                 overflowed=self._overflowed,
                 decoder=self._decoder.stats,
-                last_error=self._last_error,
                 banner=self._banner,
             )
 
     # --- internals ----------------------------------------------------------------------------
-    def _open_port(self) -> serial.SerialBase:
-        try:
-            return serial.serial_for_url(
-                self.port_url,
-                baudrate=self.baudrate,
-                timeout=_READ_TIMEOUT_S,
-                write_timeout=self.reset_timeout_s,
-            )
-        except (*PORT_ERRORS, ValueError) as err:  # type: ignore[misc]
-            raise CytonError(f"cannot open Cyton port {self.port_url}: {err}") from None
-
     def _connect(self) -> tuple[serial.SerialBase, bytes]:
         """Open the port, stop, soft-reset, start -> (port, bytes that followed `$$$`)."""
         port = self._open_port()
-        try:
+        with self._starting(port):
             port.write(Command.STOP.value)
             time.sleep(_STOP_SETTLE_S)
             port.reset_input_buffer()
@@ -229,23 +172,22 @@ class CytonDriver:
                 buf += port.read(max(1, port.in_waiting))
             banner, _, rest = buf.partition(RESET_DONE)
             port.write(Command.START.value)
-        except CytonError:
-            self._abandon(port)
-            raise
-        except PORT_ERRORS as err:
-            self._abandon(port)
-            raise CytonError(f"Cyton on {self.port_url}: I/O error during start: {err}") from None
-        except BaseException:
-            self._abandon(port)
-            raise
         with self._lock:
             self._banner = banner.decode("ascii", "replace").strip()
         return port, rest
 
-    @staticmethod
-    def _abandon(port: serial.SerialBase) -> None:
+    def _link_up(self, *, reconnect: bool) -> None:
+        if reconnect:
+            self._decoder.forget_counter()
+        else:
+            self._decoder.reset()
+
+    def _shutdown_port(self, port: serial.SerialBase) -> None:
+        """`s` (stop streaming), best effort: the port may already be gone."""
         with contextlib.suppress(Exception):
-            port.close()
+            port.write(Command.STOP.value)
+            port.flush()
+        self._abandon(port)
 
     def _ingest(self, data: bytes) -> None:
         if not data:
@@ -271,51 +213,3 @@ class CytonDriver:
                 self._overflowed += dropped[0].shape[0]
             self._last_stamp = float(stamps[-1])
             self._last_sample_s = float(stamps[-1])
-
-    def _note_error(self, err: BaseException) -> None:
-        with self._lock:
-            self._last_error = f"{type(err).__name__}: {err}"
-
-    def _run(self) -> None:
-        port = self._port
-        attempt = 0
-        last_byte_s = time.monotonic()
-        while not self._stop.is_set():
-            if port is None:
-                if self._stop.wait(self.backoff.delay_s(attempt)):
-                    break
-                try:
-                    port, leftover = self._connect()
-                except Exception as err:  # keep trying; the loop sees the EMG stale meanwhile
-                    self._note_error(err)
-                    attempt += 1
-                    continue
-                attempt = 0
-                self._decoder.forget_counter()
-                with self._lock:
-                    self._connected = True
-                    self._reconnects += 1
-                self._port = port
-                last_byte_s = time.monotonic()
-                self._ingest(leftover)
-                continue
-            try:
-                data = port.read(1)
-                if data:
-                    waiting = port.in_waiting
-                    if waiting:
-                        data += port.read(min(waiting, _READ_CHUNK))
-                    last_byte_s = time.monotonic()
-                    self._ingest(data)
-                elif time.monotonic() - last_byte_s > self.stall_timeout_s:
-                    raise CytonError(
-                        f"Cyton on {self.port_url}: no data for {self.stall_timeout_s} s"
-                    )
-            except Exception as err:  # unplugged, stalled, or anything else: reconnect
-                self._note_error(err)
-                with self._lock:
-                    self._connected = False
-                self._abandon(port)
-                port = None
-                self._port = None
-        self._port = port

@@ -1,13 +1,11 @@
 """RPLIDAR driver over pyserial: a `hardware.interfaces.ScanSource`.
 
-open() runs the start sequence in the caller's thread (so it can refuse with a clear message):
-STOP, GET_HEALTH (an Error health state is refused), GET_INFO, motor on (DTR low for an A1 on
-Slamtec's USB adapter, SET_MOTOR_PWM for A2-type accessory boards), SCAN. Then a reader thread
-owns the serial port: it feeds the bytes to `ScanDecoder` and keeps the newest complete
-revolutions. If the port vanishes (I/O error) or goes quiet for stall_timeout_s, the driver marks
-itself disconnected (last_sample_s stops advancing, so the loop sees the scan stale) and retries
-the whole start sequence with back-off (`hardware.device.Backoff`). close() sends STOP and motor
-off.
+A `hardware.port.StreamingSerialDriver`: open() runs the start sequence in the caller's thread
+(so it can refuse with a clear message): STOP, GET_HEALTH (an Error health state is refused),
+GET_INFO, motor on (DTR low for an A1 on Slamtec's USB adapter, SET_MOTOR_PWM for A2-type
+accessory boards), SCAN. Then the reader thread feeds the bytes to `ScanDecoder` and keeps the
+newest complete revolutions; a vanished or silent port is a lost link that the base reconnects
+with back-off. close() sends STOP and motor off.
 
 Frames: RPLIDAR angles grow CLOCKWISE (seen from above) from the sensor's 0 mark. The robot frame
 is x forward, y left, counter-clockwise positive, so a node at clockwise angle a on a sensor
@@ -36,8 +34,8 @@ import numpy as np
 import serial
 
 from core.types import Scan
-from hardware.device import Backoff, Driver, LinkStats
-from hardware.port import PORT_ERRORS
+from hardware.device import Backoff, LinkStats
+from hardware.port import StreamingSerialDriver
 from hardware.rplidar.codec import (
     HEALTH_DESCRIPTOR,
     INFO_DESCRIPTOR,
@@ -64,8 +62,6 @@ from hardware.rplidar.codec import (
     encode_request,
 )
 
-_READ_TIMEOUT_S = 0.02  # the reader thread's poll period (also bounds close() latency)
-_READ_CHUNK = 16384
 _STOP_SETTLE_S = 0.002  # protocol: wait >= 1 ms after STOP before the next request
 _DESCRIPTOR = bytes((SYNC_BYTE, SYNC_BYTE2))
 PARTIAL_SPAN_RAD = 1.5 * math.pi
@@ -205,11 +201,16 @@ def _await_response(
         buf += port.read(max(1, port.in_waiting))
 
 
-class RplidarDriver(Driver):
+class RplidarDriver(StreamingSerialDriver):
     """An RPLIDAR as a ScanSource. The constructor only stores parameters; open() connects.
 
     clock: the loop's clock; scans are stamped with clock() when their revolution completes.
     """
+
+    DEVICE = "RPLIDAR"
+    ERROR = RplidarError
+    PROTOCOL_ERRORS = (RplidarProtocolError,)
+    STREAM = "scan data"
 
     def __init__(
         self,
@@ -241,40 +242,26 @@ class RplidarDriver(Driver):
             range_min_m=range_min_m,
             range_max_m=range_max_m,
         )
-        super().__init__(name, clock=clock, backoff=self.config.backoff)
-        self._port: serial.SerialBase | None = None
+        cfg = self.config
+        super().__init__(
+            name,
+            port_url=cfg.port_url,
+            baudrate=cfg.baudrate,
+            write_timeout_s=cfg.timeout_s,
+            stall_timeout_s=cfg.stall_timeout_s,
+            clock=clock,
+            backoff=cfg.backoff,
+        )
         self._decoder = ScanDecoder()
         self._queue: deque[tuple[Revolution, float]] = deque(maxlen=4)
         self._scan_ready = threading.Event()
-        self._connected = False
         self._revolutions = 0
         self._partial = 0
         self._motor_line = True
         self._info: DeviceInfo | None = None
         self._health: DeviceHealth | None = None
 
-    # --- Device -----------------------------------------------------------------------------
-    def _open_device(self) -> None:
-        """Connect and start scanning; raises RplidarError if the device is absent or unhealthy."""
-        if self._thread is not None:
-            return
-        port, leftover = self._connect()
-        self._port = port
-        self._decoder.reset()
-        self._ingest(leftover)
-        with self._lock:
-            self._connected = True
-        self._start_reader(self._run)
-
-    def _close_device(self) -> None:
-        """Stop the reader thread, send STOP and motor off, release the port."""
-        self._stop_reader(timeout_s=2.0)
-        port, self._port = self._port, None
-        if port is not None:
-            self._shutdown_port(port)
-        with self._lock:
-            self._connected = False
-
+    # --- ScanSource -------------------------------------------------------------------------
     def read_scan(self, now_s: float) -> Scan | None:
         """The newest complete revolution since the previous call, in the robot frame, stamped
         with the loop clock at its arrival (not now_s); None if none arrived."""
@@ -324,18 +311,6 @@ class RplidarDriver(Driver):
             )
 
     # --- internals ----------------------------------------------------------------------------
-    def _open_port(self) -> serial.SerialBase:
-        cfg = self.config
-        try:
-            return serial.serial_for_url(
-                cfg.port_url,
-                baudrate=cfg.baudrate,
-                timeout=_READ_TIMEOUT_S,
-                write_timeout=cfg.timeout_s,
-            )
-        except (*PORT_ERRORS, ValueError) as err:  # type: ignore[misc]
-            raise RplidarError(f"cannot open RPLIDAR port {cfg.port_url}: {err}") from None
-
     def _set_motor_line(self, port: serial.SerialBase, *, on: bool) -> None:
         # Slamtec's A1 USB adapter runs the motor while DTR is low (inverted MOTOCTL).
         try:
@@ -348,7 +323,7 @@ class RplidarDriver(Driver):
         """Open the port and run the start sequence -> (port, bytes after the SCAN descriptor)."""
         cfg = self.config
         port = self._open_port()
-        try:
+        with self._starting(port):
             port.write(encode_request(Command.STOP))
             time.sleep(_STOP_SETTLE_S)
             port.reset_input_buffer()
@@ -373,17 +348,6 @@ class RplidarDriver(Driver):
             port.write(encode_request(Command.SCAN))
             first, rest = _await_response(port, SCAN_DESCRIPTOR, "SCAN", timeout_s=cfg.timeout_s)
             leftover = first + rest  # the first node belongs to the stream
-        except RplidarProtocolError as err:
-            self._abandon(port)
-            raise RplidarError(f"RPLIDAR on {cfg.port_url}: {err}") from None
-        except PORT_ERRORS as err:
-            self._abandon(port)
-            raise RplidarError(
-                f"RPLIDAR on {cfg.port_url}: I/O error during start: {err}"
-            ) from None
-        except BaseException:
-            self._abandon(port)
-            raise
         self._info, self._health = info, health
         if health.status == HealthStatus.WARNING:
             self._note_failure(
@@ -391,10 +355,8 @@ class RplidarDriver(Driver):
             )
         return port, leftover
 
-    @staticmethod
-    def _abandon(port: serial.SerialBase) -> None:
-        with contextlib.suppress(Exception):
-            port.close()
+    def _link_up(self, *, reconnect: bool) -> None:
+        self._decoder.reset()
 
     def _shutdown_port(self, port: serial.SerialBase) -> None:
         """STOP and motor off, best effort: the port may already be gone."""
@@ -423,48 +385,3 @@ class RplidarDriver(Driver):
             if any(full):
                 self._last_sample_s = stamp_s
         self._scan_ready.set()
-
-    def _note_failure(self, err: BaseException) -> None:
-        self._note_error(f"{type(err).__name__}: {err}")
-
-    def _run(self) -> None:
-        cfg = self.config
-        port = self._port
-        last_byte_s = time.monotonic()
-        while not self._stop.is_set():
-            if port is None:
-                reconnected = self._reconnect_after_backoff(
-                    self._connect, on_error=self._note_failure
-                )
-                if reconnected is None:
-                    continue
-                port, leftover = reconnected
-                self._decoder.reset()
-                with self._lock:
-                    self._connected = True
-                self._port = port
-                last_byte_s = time.monotonic()
-                self._ingest(leftover)
-                continue
-            try:
-                # One byte blocks up to the read timeout; then whatever is waiting. (A plain
-                # read(_READ_CHUNK) would wait the whole timeout for a full chunk.)
-                data = port.read(1)
-                if data:
-                    waiting = port.in_waiting
-                    if waiting:
-                        data += port.read(min(waiting, _READ_CHUNK))
-                    last_byte_s = time.monotonic()
-                    self._ingest(data)
-                elif time.monotonic() - last_byte_s > cfg.stall_timeout_s:
-                    raise RplidarError(
-                        f"RPLIDAR on {cfg.port_url}: no scan data for {cfg.stall_timeout_s} s"
-                    )
-            except Exception as err:  # unplugged, stalled, or anything else: reconnect
-                self._note_failure(err)
-                with self._lock:
-                    self._connected = False
-                self._abandon(port)
-                port = None
-                self._port = None
-        self._port = port

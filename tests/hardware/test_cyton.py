@@ -27,7 +27,7 @@ from hardware.cyton.emulator import (
     LoopingVolts,
     myo_counts_as_cyton_volts,
 )
-from hardware.myo.driver import ReconnectBackoff
+from hardware.device import Backoff
 from hardware.ptyutil import open_pty_pair
 from tests.shared_data import DATA_DIR
 
@@ -233,7 +233,7 @@ def test_unplug_goes_stale_and_replug_reconnects(tmp_path: object) -> None:
     link = str(tmp_path) + "/cyton"  # type: ignore[operator]
     emu = CytonEmulator(LoopingVolts(np.full((50, 8), 1e-4)), link_path=link)
     emu.start()
-    driver = CytonDriver(link, stall_timeout_s=0.3, backoff=ReconnectBackoff(0.05, 0.2))
+    driver = CytonDriver(link, stall_timeout_s=0.3, backoff=Backoff(0.05, 0.2))
     try:
         driver.open()
         _collect(driver, 50)
