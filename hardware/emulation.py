@@ -1,5 +1,5 @@
-"""What every device emulator shares: the pty it serves, the thread that serves it, and the
-command-line loop.
+"""What every device emulator shares: the pty it serves, the thread that serves it, the
+command-line loop, and the recording the EMG emulators play.
 
 - `PtyEndpoint`: the emulator's end of one pseudo-terminal (`hardware.ptyutil`), plugged or
   not, with an optional symlink that always points at the current slave (it plays a udev name
@@ -14,7 +14,10 @@ command-line loop.
   keeps its clocks). A subclass's fault hooks (`unplug`, `replug`) call `_endpoint.plug()` /
   `unplug()` under `_lock` and reset what the real device would lose.
 - `serve_until_interrupted(emulators, out)`: `semg emulate NAME`'s body: start each emulator,
-  print its path, wait for Ctrl-C, stop them; exit code 0.
+  print its path (or, for one that is not on a pty, the line that names it), wait for Ctrl-C,
+  stop them; exit code 0.
+- `LoopingSamples`: an (n, C) recording handed out n samples at a time, wrapping at the end:
+  the EMG emulators' provider of a CSV (Myo, Cyton, LSL).
 
 A new emulator subclasses `PtyEmulator`, passes its thread name and symlink to
 `super().__init__`, implements `_serve_step` (parse requests with its codec, reply with
@@ -31,11 +34,15 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Protocol, Self, TextIO
+from typing import Generic, Protocol, Self, TextIO, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
 
 from hardware.ptyutil import PtyPair, open_pty_pair
 
 _READ_BYTES = 4096
+_S = TypeVar("_S", bound=np.generic)
 
 
 class PtyEndpoint:
@@ -189,7 +196,8 @@ class PtyEmulator:
 
 
 class Servable(Protocol):
-    """What `serve_until_interrupted` runs: start() -> the path to open; stop()."""
+    """What `serve_until_interrupted` runs: start() -> the path to open (the line that tells a
+    consumer where to find it); stop()."""
 
     def start(self) -> str: ...
 
@@ -223,3 +231,20 @@ def serve_until_interrupted(
         for emulator in reversed(started):
             emulator.stop()
     return 0
+
+
+class LoopingSamples(Generic[_S]):
+    """An (n, C) recording handed out in order, `provider(k)` -> the next (k, C), wrapping at the
+    end (see the module docstring)."""
+
+    def __init__(self, samples: NDArray[_S]) -> None:
+        arr = np.asarray(samples)
+        if arr.ndim != 2 or arr.shape[0] == 0:
+            raise ValueError(f"samples: expected shape (n >= 1, C), got {arr.shape}")
+        self.samples = arr
+        self._i = 0
+
+    def __call__(self, n: int) -> NDArray[_S]:
+        idx = (self._i + np.arange(n)) % self.samples.shape[0]
+        self._i = (self._i + n) % self.samples.shape[0]
+        return self.samples[idx]

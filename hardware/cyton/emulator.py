@@ -1,10 +1,10 @@
 """An OpenBCI Cyton that speaks its real wire protocol on a pseudo-terminal.
 
-The emulator owns the pty master; a driver opens the slave path (or the optional symlink, which
-plays the part of a udev name and survives unplug / replug) with pyserial. It answers `v` (soft
-reset: the board's banner ending in `$$$`, streaming stops), `b` (start: 33-byte packets at
-250 Hz, sample numbers from 0) and `s` (stop). A pty does not enforce the baud rate; 250 packets
-a second are 8,250 B/s, well inside 115200 baud.
+A `hardware.emulation.PtyEmulator`: a driver opens the slave path (or the optional symlink,
+which plays the part of a udev name and survives unplug / replug) with pyserial. It answers `v`
+(soft reset: the board's banner ending in `$$$`, streaming stops), `b` (start: 33-byte packets
+at 250 Hz, sample numbers from 0) and `s` (stop). A pty does not enforce the baud rate; the
+board's packet stream fits well inside its 115200 baud.
 
 EMG: a `VoltsProvider` gives the next n samples of 8 channels in volts; the built-in ones play a
 CSV of raw Myo counts (like shared/data/emg/one-subject-myo/stream.csv, 200 Hz) resampled to
@@ -20,10 +20,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
-import os
-import select
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -42,7 +39,7 @@ from hardware.cyton.codec import (
     encode_packets,
     volts_to_counts,
 )
-from hardware.ptyutil import PtyPair, open_pty_pair
+from hardware.emulation import LoopingSamples, PtyEmulator, serve_until_interrupted
 from hardware.sim.emg import EmgGenerator
 from hardware.stream_info import load_emg_csv
 
@@ -61,20 +58,14 @@ _STREAM_POLL_S = 0.004
 _MAX_BURST = 250  # packets per write at most (after a stall no more than a second's catch-up)
 
 
-class LoopingVolts:
+class LoopingVolts(LoopingSamples[np.float64]):
     """A (n, 8) array of volts handed out in order, wrapping at the end."""
 
-    def __init__(self, volts: NDArray[np.float64]) -> None:
+    def __init__(self, volts: NDArray[np.floating]) -> None:
         v = np.asarray(volts, dtype=np.float64)
         if v.ndim != 2 or v.shape[1] != N_CHANNELS or v.shape[0] == 0:
             raise ValueError(f"volts: expected shape (n >= 1, {N_CHANNELS}), got {v.shape}")
-        self.volts = v
-        self._i = 0
-
-    def __call__(self, n: int) -> NDArray[np.float64]:
-        idx = (self._i + np.arange(n)) % self.volts.shape[0]
-        self._i = (self._i + n) % self.volts.shape[0]
-        return self.volts[idx]
+        super().__init__(v)
 
 
 def myo_counts_as_cyton_volts(
@@ -97,7 +88,7 @@ class SimArmVolts:
         return self._gen.generate(n, effort=self.effort).astype(np.float64) * self._scale
 
 
-class CytonEmulator:
+class CytonEmulator(PtyEmulator):
     """A Cyton on a pty. `start()` -> the path to open; `stop()` ends it.
 
     provider: the EMG (default: the simulated arm at rest); gain: the ADC gain the counts are
@@ -114,15 +105,13 @@ class CytonEmulator:
         clock: Callable[[], float] = time.monotonic,
         keep_sent: bool = False,
     ) -> None:
+        super().__init__(
+            thread_name="cyton-emulator", link_path=link_path, unplugged_poll_s=_IDLE_POLL_S
+        )
         self._provider: VoltsProvider = provider if provider is not None else SimArmVolts()
         self._gain = gain
-        self._link_path = link_path
         self._clock = clock
         self._keep = keep_sent
-        self._pair: PtyPair | None = None
-        self._lock = threading.RLock()
-        self._thread: threading.Thread | None = None
-        self._running = False
         self._streaming = False
         self._t0 = 0.0
         self._sent = 0  # packet slots since `b` (dropped ones included)
@@ -134,44 +123,7 @@ class CytonEmulator:
         self.packets_written = 0
         self.packets_dropped = 0
 
-    # --- lifecycle ------------------------------------------------------------------------
-    def _plug(self) -> str:
-        self._pair = open_pty_pair()
-        os.set_blocking(self._pair.master_fd, False)
-        if self._link_path is None:
-            return self._pair.slave_path
-        tmp = f"{self._link_path}.tmp{os.getpid()}"
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        os.symlink(self._pair.slave_path, tmp)
-        os.replace(tmp, self._link_path)
-        return self._link_path
-
-    def _unplug(self) -> None:
-        if self._pair is not None:
-            self._pair.close()
-            self._pair = None
-        if self._link_path is not None:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self._link_path)
-
-    def start(self) -> str:
-        with self._lock:
-            path = self._plug()
-            self._running = True
-        self._thread = threading.Thread(target=self._serve, name="cyton-emulator", daemon=True)
-        self._thread.start()
-        return path
-
-    def stop(self) -> None:
-        with self._lock:
-            self._running = False
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        with self._lock:
-            self._unplug()
-
+    # --- state --------------------------------------------------------------------------------
     @property
     def streaming(self) -> bool:
         with self._lock:
@@ -194,49 +146,30 @@ class CytonEmulator:
             self._stall_until = self._clock() + duration_s
 
     def unplug(self) -> None:
+        """Close the pty: the driver's port reports I/O errors and the path disappears."""
         with self._lock:
-            self._unplug()
+            self._endpoint.unplug()
             self._streaming = False
 
     def replug(self) -> str:
+        """A fresh pty (the symlink, if any, follows it), as after a USB re-enumeration."""
         with self._lock:
-            self._unplug()
-            return self._plug()
+            self._endpoint.unplug()
+            return self._endpoint.plug()
 
     # --- serving --------------------------------------------------------------------------
-    def _serve(self) -> None:
-        while True:
-            with self._lock:
-                if not self._running:
-                    return
-                pair = self._pair
-                poll_s = _STREAM_POLL_S if self._streaming else _IDLE_POLL_S
-            if pair is None:
-                time.sleep(_IDLE_POLL_S)
-                continue
-            try:
-                ready, _, _ = select.select([pair.master_fd], [], [], poll_s)
-            except (OSError, ValueError):
-                time.sleep(_IDLE_POLL_S)
-                continue
-            with self._lock:
-                if self._pair is not pair:
-                    continue
-                if ready:
-                    try:
-                        data = os.read(pair.master_fd, 4096)
-                    except OSError:
-                        data = b""
-                    if self._clock() >= self._stall_until:
-                        for b in data:
-                            self._handle(bytes((b,)))
-                self._stream()
+    def _wait_s(self) -> float:
+        return _STREAM_POLL_S if self._streaming else _IDLE_POLL_S
+
+    def _serve_step(self, data: bytes) -> None:
+        if data and self._clock() >= self._stall_until:
+            for b in data:
+                self._handle(bytes((b,)))
+        self._stream()
 
     def _write(self, data: bytes) -> None:
-        if self._pair is None or not data:
-            return
-        with contextlib.suppress(BlockingIOError, OSError):
-            os.write(self._pair.master_fd, data)
+        with contextlib.suppress(OSError):  # what does not fit is dropped, as a UART overruns
+            self._endpoint.write(data)
 
     def _handle(self, command: bytes) -> None:
         self.commands.append(command)
@@ -313,15 +246,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         provider = SimArmVolts(args.seed, volts_per_count=args.volts_per_count)
     emulator = CytonEmulator(provider, gain=args.gain, link_path=args.link)
-    print(emulator.start(), flush=True)
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emulator.stop()
-    return 0
+    return serve_until_interrupted([emulator], sys.stdout)
 
 
 if __name__ == "__main__":

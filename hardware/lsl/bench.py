@@ -25,7 +25,8 @@ import pylsl
 
 from core.emg import StiffnessEstimator, StiffnessParams
 from core.emg_stream import EmgUnits
-from hardware.lsl.emulator import LoopingSamples, LslEmgOutlet
+from hardware.emulation import LoopingSamples
+from hardware.lsl.emulator import LslEmgOutlet
 from hardware.lsl.inlet import LslEmgSource
 
 WARMUP_S = 1.0

@@ -7,9 +7,10 @@ amplifier's and its timestamps say exactly when each sample was taken. The strea
 carries the XDF channel metadata: a label (EMG1 .. EMGn unless given), unit and type per channel.
 Counts from a CSV of integers go out as int16 (exact); anything else as float32.
 
-Sessions: start() opens the outlet, stop() destroys it (its inlets see the stream lost); a
-later start() is a new session of the same stream (same name and source_id), as an amplifier
-program that was restarted. `skip(n)` leaves n sample slots unsent (their timestamps pass), the
+Sessions: start() opens the outlet and returns the line that names the stream (what
+`semg emulate lsl` prints), stop() destroys it (its inlets see the stream lost); a later start()
+is a new session of the same stream (same name and source_id), as an amplifier program that was
+restarted. `skip(n)` leaves n sample slots unsent (their timestamps pass), the
 way a dropped radio packet does. `limit` ends a session after that many samples.
 """
 
@@ -31,6 +32,7 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from core.emg_stream import EmgUnits, parse_units
+from hardware.emulation import LoopingSamples, serve_until_interrupted
 from hardware.sim.emg import BAND_HZ, EmgGenerator
 from hardware.sim.emg import N_CHANNELS as SIM_CHANNELS
 from hardware.stream_info import load_emg_csv
@@ -41,22 +43,6 @@ SampleProvider = Callable[[int], NDArray[np.generic]]
 DEFAULT_NAME = "semg-emulated-emg"
 DEFAULT_SOURCE_ID = "semg-emulator"
 CHUNK_S = 0.02
-
-
-class LoopingSamples:
-    """A (n, C) array handed out in order, wrapping at the end."""
-
-    def __init__(self, samples: NDArray[np.generic]) -> None:
-        arr = np.asarray(samples)
-        if arr.ndim != 2 or arr.shape[0] == 0:
-            raise ValueError(f"samples: expected shape (n >= 1, C), got {arr.shape}")
-        self.samples = arr
-        self._i = 0
-
-    def __call__(self, n: int) -> NDArray[np.generic]:
-        idx = (self._i + np.arange(n)) % self.samples.shape[0]
-        self._i = (self._i + n) % self.samples.shape[0]
-        return self.samples[idx]
 
 
 class SimArm:
@@ -159,11 +145,19 @@ class LslEmgOutlet:
         info.set_channel_types(["EMG"] * self.n_channels)
         return info
 
-    def start(self, *, wait_for_consumer: bool = False) -> None:
-        """Open the outlet and stream from now (a new session); wait_for_consumer: the first
-        sample is taken only once an inlet is connected (so it gets every sample)."""
+    def describe(self) -> str:
+        """One line naming the stream (what an inlet's query matches) and what it carries."""
+        return (
+            f"LSL outlet name={self.name} type={self.stream_type} source_id={self.source_id}: "
+            f"{self.n_channels} channels at {self.sample_rate_hz:g} Hz in {self.units.value}"
+        )
+
+    def start(self, *, wait_for_consumer: bool = False) -> str:
+        """Open the outlet and stream from now (a new session) -> `describe()`;
+        wait_for_consumer: the first sample is taken only once an inlet is connected (so it gets
+        every sample)."""
         if self._thread is not None:
-            return
+            return self.describe()
         outlet = pylsl.StreamOutlet(self.stream_info())
         self._stop.clear()
         with self._lock:
@@ -172,6 +166,7 @@ class LslEmgOutlet:
             target=self._run, args=(outlet, wait_for_consumer), name="lsl-emg-outlet", daemon=True
         )
         self._thread.start()
+        return self.describe()
 
     def stop(self) -> None:
         """End the session: the outlet is destroyed, its inlets see the stream lost."""
@@ -309,20 +304,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream_type=args.type,
         source_id=args.source_id,
     )
-    outlet.start()
-    print(
-        f"LSL outlet name={args.name} type={args.type} source_id={args.source_id}: "
-        f"{n_channels} channels at {rate:g} Hz in {units.value}; Ctrl-C stops",
-        flush=True,
-    )
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        outlet.stop()
-    return 0
+    return serve_until_interrupted([outlet], sys.stdout)
 
 
 if __name__ == "__main__":

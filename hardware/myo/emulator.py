@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.types import Gesture
-from hardware.emulation import PtyEmulator, serve_until_interrupted
+from hardware.emulation import LoopingSamples, PtyEmulator, serve_until_interrupted
 from hardware.myo import bgapi, myohw
 from hardware.myo.bgapi import Command, Event, Packet
 from hardware.sim.emg import EmgGenerator
@@ -45,7 +45,7 @@ _OTHER_DEVICE = bytes.fromhex("554433221100")
 _HEART_RATE_UUID16 = struct.pack("<H", 0x180D)
 
 
-class CsvEmgProvider:
+class CsvEmgProvider(LoopingSamples[np.int16]):
     """Replays an (n, 8) CSV of raw Myo samples (no header, integers -128..127), looping.
 
     rows: (n_rows, 8) int16; each call returns the next n rows, wrapping at the end."""
@@ -59,13 +59,11 @@ class CsvEmgProvider:
                 f"{path}: samples must be in -128..127, got {rows.min()}..{rows.max()}"
             )
         self.path = Path(path)
-        self.rows = rows.astype(np.int16)
-        self._next = 0
+        super().__init__(rows.astype(np.int16))
 
-    def __call__(self, n: int) -> NDArray[np.int16]:
-        idx = (self._next + np.arange(n)) % self.rows.shape[0]
-        self._next = int((self._next + n) % self.rows.shape[0])
-        return self.rows[idx]
+    @property
+    def rows(self) -> NDArray[np.int16]:
+        return self.samples
 
 
 @dataclass(frozen=True, slots=True)

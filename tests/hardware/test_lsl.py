@@ -20,7 +20,8 @@ from core.emg import StiffnessEstimator, StiffnessParams, stiffness_batch
 from core.emg_stream import EmgUnits
 from core.safety import StopReason
 from core.types import EmgChunk, Gesture
-from hardware.lsl.emulator import LoopingSamples, LslEmgOutlet, SimArm, resample
+from hardware.emulation import LoopingSamples
+from hardware.lsl.emulator import LslEmgOutlet, SimArm, resample
 from hardware.lsl.inlet import LslEmgSource
 from hardware.lsl.streams import LslError, list_streams, lsl_predicate
 from hardware.myo.driver import ReconnectBackoff

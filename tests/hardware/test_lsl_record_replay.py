@@ -20,7 +20,8 @@ from app.scenario import load_scenario
 from app.simrig import build_sim_rig
 from core.emg_stream import EmgUnits
 from core.types import Gesture
-from hardware.lsl.emulator import LoopingSamples, LslEmgOutlet
+from hardware.emulation import LoopingSamples
+from hardware.lsl.emulator import LslEmgOutlet
 from hardware.lsl.inlet import LslEmgSource
 from tests.net import require_private_network
 
