@@ -176,6 +176,10 @@ class Driver(DeviceBase):
         with self._lock:
             self._last_error = message
 
+    def _note_failure(self, err: BaseException) -> None:
+        """`_note_error` of an exception: its type and message."""
+        self._note_error(f"{type(err).__name__}: {err}")
+
     def _start_reader(self, run: Callable[[], None]) -> None:
         """Start `run` in a daemon thread named after the driver; it should end once `_stop` is
         set."""

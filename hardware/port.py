@@ -144,9 +144,6 @@ class StreamingSerialDriver(Driver, abc.ABC):
         with contextlib.suppress(Exception):
             port.close()
 
-    def _note_failure(self, err: BaseException) -> None:
-        self._note_error(f"{type(err).__name__}: {err}")
-
     # --- the reader thread ----------------------------------------------------------------------
     def _use_port(self, port: serial.SerialBase, leftover: bytes, *, reconnect: bool) -> None:
         self._port = port

@@ -26,12 +26,12 @@ loop sees the EMG stale and stops the robot. A stream with a source_id is recove
 itself (the inlet is opened with recover=True): it finds the restarted outlet by its source_id
 and properties, and the samples buffered before the loss are still delivered (liblsl refuses
 them after a LostError, so a stream without one loses them). A stream without a source_id
-raises LostError on a read: the source is disconnected and a background thread looks for the
-stream again by the original query with back-off (0.2 s doubling to 2 s), skipping the instance
-that was lost; one that comes back with another rate, channel count, labels or units is not
-taken (noted in `stats.last_error`; the source stays stale). Either way the time from the last
-sample before the loss to the first after it is reported as a gap (`Gap.reconnect`) and counted
-in `stats.reconnects`.
+raises LostError on a read: the source is disconnected and the driver's background thread
+(`hardware.device.Driver`) looks for the stream again by the original query with the driver's
+back-off, skipping the instance that was lost; one that comes back with another rate, channel
+count, labels or units is not taken (noted in `stats.last_error`; the source stays stale).
+Either way the time from the last sample before the loss to the first after it is reported as a
+gap (`Gap.reconnect`) and counted in `stats.reconnects`.
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ from numpy.typing import NDArray
 
 from core.emg_stream import EmgStreamInfo
 from core.types import EmgChunk
+from hardware.device import Backoff, Driver, LinkStats
 from hardware.lsl.streams import LslError, emg_stream_info, lsl_predicate
-from hardware.myo.driver import ReconnectBackoff
 
 _MAX_CHUNK = 4096  # samples per pull at most (a backlog takes several pulls)
 _CONNECT_TIMEOUT_S = 3.0  # a resolved stream's description, connection and first clock offset
@@ -74,18 +74,15 @@ class Gap:
 
 
 @dataclass(frozen=True, slots=True)
-class LslStats:
-    connected: bool
-    reconnects: int
+class LslStats(LinkStats):
     samples: int  # delivered since open()
     lost_samples: int  # from the timestamps, gaps across reconnects included
     gaps: tuple[Gap, ...]  # the last GAPS_KEPT
     time_correction_s: float
-    last_error: str | None
     source_id: str
 
 
-class LslEmgSource:
+class LslEmgSource(Driver):
     """An LSL stream as an EmgSource (see the module docstring). The constructor only stores
     parameters; open() resolves the stream.
 
@@ -101,23 +98,22 @@ class LslEmgSource:
         name: str | None = None,
         resolve_timeout_s: float = 5.0,
         buffer_s: float = 10.0,
-        backoff: ReconnectBackoff | None = None,
+        backoff: Backoff | None = None,
     ) -> None:
         self.predicate = lsl_predicate(query)  # ValueError for a malformed query
         for what, value in (("resolve_timeout_s", resolve_timeout_s), ("buffer_s", buffer_s)):
             if not (math.isfinite(value) and 0.0 < value <= 600.0):
                 raise ValueError(f"LslEmgSource {what}={value}: must be in (0, 600] s")
+        super().__init__(
+            name if name is not None else (f"lsl:{query}" if query else "lsl"),
+            clock=clock,
+            backoff=backoff if backoff is not None else Backoff(),
+        )
         self.query = query
-        self.name = name if name is not None else (f"lsl:{query}" if query else "lsl")
         self.resolve_timeout_s = resolve_timeout_s
         self.buffer_s = buffer_s
-        self.backoff = backoff if backoff is not None else ReconnectBackoff()
-        self._clock = clock
-        self._lock = threading.Lock()  # guards the inlet hand-over and the stats
         self._read_lock = threading.Lock()  # one reader at a time
-        self._stop = threading.Event()
         self._lost_event = threading.Event()
-        self._thread: threading.Thread | None = None
         self._inlet: pylsl.StreamInlet | None = None
         self._dest: NDArray[np.generic] | None = None
         self._stream: EmgStreamInfo | None = None
@@ -125,49 +121,33 @@ class LslEmgSource:
         self._uid = ""  # the connected stream instance (a restarted outlet has a new one)
         self._tc = 0.0
         self._last_lsl_s: float | None = None  # newest sample, this machine's LSL clock
-        self._last_sample_s: float | None = None
         self._reconnected = False
         self._connected = False
-        self._reconnects = 0
         self._samples = 0
         self._lost = 0
         self._gaps: deque[Gap] = deque(maxlen=GAPS_KEPT)
-        self._last_error: str | None = None
         self._lost_inlets: list[pylsl.StreamInlet] = []
 
     # --- Device -----------------------------------------------------------------------------
-    def open(self) -> None:
+    def _open_device(self) -> None:
         """Resolve the stream and connect; LslError (one line) if it is absent or not EMG."""
         if self._thread is not None:
             return
         inlet, stream, tc = self._connect(self.predicate, self.resolve_timeout_s)
         self._stream = stream
         self._use(inlet, tc)
-        self._stop.clear()
         self._lost_event.clear()
-        self._thread = threading.Thread(
-            target=self._reconnector, name=f"{self.name}-reconnect", daemon=True
-        )
-        self._thread.start()
+        self._start_reader(self._reconnector)
 
-    def close(self) -> None:
+    def _close_device(self) -> None:
         self._stop.set()
-        self._lost_event.set()
-        if self._thread is not None:
-            self._thread.join(timeout=3.0)
-            self._thread = None
+        self._lost_event.set()  # the reconnector wakes and sees the stop
+        self._stop_reader(timeout_s=3.0)
         with self._lock:
             inlet, self._inlet, self._connected = self._inlet, None, False
         if inlet is not None:
             inlet.close_stream()
         self._lost_inlets.clear()
-
-    def __enter__(self) -> LslEmgSource:
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def stream_info(self) -> EmgStreamInfo:
         """The stream's rate, channels, labels and units (LslError before open())."""
@@ -178,10 +158,6 @@ class LslEmgSource:
     @property
     def sample_rate_hz(self) -> float:
         return self.stream_info().sample_rate_hz
-
-    def last_sample_s(self) -> float | None:
-        with self._lock:
-            return self._last_sample_s
 
     def read_emg(self, now_s: float) -> EmgChunk:
         """Every sample since the previous call: stamps (n,) loop clock, samples (n, C) in the
@@ -218,11 +194,12 @@ class LslEmgSource:
             return LslStats(
                 connected=self._connected,
                 reconnects=self._reconnects,
+                last_error=self._last_error,
+                next_retry_s=None if self._connected else self._reconnect.next_attempt_s,
                 samples=self._samples,
                 lost_samples=self._lost,
                 gaps=tuple(self._gaps),
                 time_correction_s=self._tc,
-                last_error=self._last_error,
                 source_id=self._source_id,
             )
 
@@ -271,12 +248,8 @@ class LslEmgSource:
             return f"source_id='{self._source_id}'"
         return self.predicate
 
-    def _note_error(self, err: BaseException) -> None:
-        with self._lock:
-            self._last_error = f"{type(err).__name__}: {err}"
-
     def _lose(self, inlet: pylsl.StreamInlet, err: BaseException) -> None:
-        self._note_error(err)
+        self._note_failure(err)
         with self._lock:
             if self._inlet is inlet:
                 self._inlet, self._connected = None, False
@@ -353,20 +326,19 @@ class LslEmgSource:
             resolver = pylsl.ContinuousResolver(
                 pred=self._reconnect_predicate(), forget_after=_FORGET_AFTER_S
             )
-            attempt = 0
-            while not self._stop.wait(self.backoff.delay_s(attempt)):
-                attempt += 1
+            while not self._stop.wait(self._schedule_attempt()):
+                self._reconnect.failed()  # until one succeeds: each look waits twice as long
                 fresh = [i for i in resolver.results() if i.uid() != self._uid]
                 if not fresh:
                     continue
                 try:
                     inlet, stream, tc = self._open_inlet(fresh[0])
                 except LslError as err:
-                    self._note_error(err)
+                    self._note_failure(err)
                     continue
                 if stream != self._stream:
                     inlet.close_stream()
-                    self._note_error(
+                    self._note_failure(
                         LslError(
                             f"{self.name}: the stream came back as {stream.describe()}, it was "
                             f"{self._stream.describe() if self._stream else '?'}; not taken"
@@ -378,4 +350,9 @@ class LslEmgSource:
                 self._use(inlet, tc)
                 with self._lock:
                     self._reconnects += 1
+                    self._reconnect.succeeded()
                 break
+
+    def _schedule_attempt(self) -> float:
+        with self._lock:
+            return self._reconnect.schedule()

@@ -9,6 +9,7 @@ import pytest
 
 from hardware.cyton.driver import CytonStats
 from hardware.device import Backoff, DeviceBase, Driver, LinkStats, Reconnect
+from hardware.lsl.inlet import LslStats
 from hardware.myo.driver import MyoStats
 from hardware.roboclaw.driver import RoboClawStats
 from hardware.rplidar.driver import RplidarStats
@@ -125,7 +126,7 @@ def test_driver_reader_thread_is_named_and_ends_on_close() -> None:
 
 
 def test_every_driver_stats_snapshot_is_a_link_stats() -> None:
-    for stats in (RoboClawStats, RplidarStats, MyoStats, CytonStats):
+    for stats in (RoboClawStats, RplidarStats, MyoStats, CytonStats, LslStats):
         assert issubclass(stats, LinkStats)
 
 

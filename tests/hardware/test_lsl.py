@@ -20,11 +20,11 @@ from core.emg import StiffnessEstimator, StiffnessParams, stiffness_batch
 from core.emg_stream import EmgUnits
 from core.safety import StopReason
 from core.types import EmgChunk, Gesture
+from hardware.device import Backoff
 from hardware.emulation import LoopingSamples
 from hardware.lsl.emulator import LslEmgOutlet, SimArm, resample
 from hardware.lsl.inlet import LslEmgSource
 from hardware.lsl.streams import LslError, list_streams, lsl_predicate
-from hardware.myo.driver import ReconnectBackoff
 from tests.net import require_private_network
 
 
@@ -220,7 +220,7 @@ def test_killed_outlet_is_a_gap_of_its_length_and_the_loop_stops_on_stale_emg() 
         arm, sample_rate_hz=rate, n_channels=8, integer=True, name="arm", source_id="arm-1"
     )
     outlet.start(wait_for_consumer=True)
-    src = LslEmgSource("name=arm", backoff=ReconnectBackoff(0.05, 0.2))
+    src = LslEmgSource("name=arm", backoff=Backoff(0.05, 0.2))
     src.open()
     config = Config()
     t0 = time.monotonic()
@@ -335,7 +335,7 @@ def test_a_stream_without_source_id_is_found_again_by_its_query() -> None:
         source_id="",
     )
     outlet.start(wait_for_consumer=True)
-    src = LslEmgSource("name=anon", backoff=ReconnectBackoff(0.05, 0.2))
+    src = LslEmgSource("name=anon", backoff=Backoff(0.05, 0.2))
     chunks: list[EmgChunk] = []
     try:
         src.open()
