@@ -11,8 +11,10 @@ command-line loop, and the recording the EMG emulators play.
   `_wait_s()` for bytes from the driver, then, under the emulator's lock, hand them to
   `_serve_step(data)` (b"" when none came), which answers and streams. While unplugged the
   loop sleeps `unplugged_poll_s` and calls `_serve_unplugged()` (a device that keeps power
-  keeps its clocks). A subclass's fault hooks (`unplug`, `replug`) call `_endpoint.plug()` /
-  `unplug()` under `_lock` and reset what the real device would lose.
+  keeps its clocks). The fault hooks `unplug()` / `replug()` pull and reinsert the cable: under
+  `_lock` they run the `_unplug()` / `_plug()` hooks, where a subclass also resets what the real
+  device loses; one whose device behaves otherwise (keeps power, or ignores a replug while
+  plugged) overrides them.
 - `serve_until_interrupted(emulators, out)`: `semg emulate NAME`'s body: start each emulator,
   print its path (or, for one that is not on a pty, the line that names it), wait for Ctrl-C,
   stop them; exit code 0.
@@ -153,13 +155,27 @@ class PtyEmulator:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
+    # --- fault hooks ----------------------------------------------------------------------
+    def unplug(self) -> None:
+        """Close the pty: the driver's port reports I/O errors and the path disappears."""
+        with self._lock:
+            self._unplug()
+
+    def replug(self) -> str:
+        """A fresh pty (the symlink, if any, follows it), as after a USB re-enumeration; returns
+        the path to open."""
+        with self._lock:
+            self._unplug()
+            return self._plug()
+
     # --- hooks ----------------------------------------------------------------------------
     def _plug(self) -> str:
-        """Called under the lock by start(); a subclass resets the device's state here too."""
+        """Called under the lock by start() and replug()."""
         return self._endpoint.plug()
 
     def _unplug(self) -> None:
-        """Called under the lock by stop()."""
+        """Called under the lock by stop() and unplug(); a subclass resets what the device loses
+        without power here too."""
         self._endpoint.unplug()
 
     def _wait_s(self) -> float:

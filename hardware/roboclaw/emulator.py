@@ -118,11 +118,7 @@ class RoboClawEmulator(PtyEmulator):
         self._parser = RequestParser()
 
     # --- lifecycle ------------------------------------------------------------------------
-    def unplug(self) -> None:
-        """Close the pty (the driver's port fails); the controllers keep power."""
-        with self._lock:
-            self._endpoint.unplug()
-
+    # unplug() is the base's: the pty closes (the driver's port fails), the controllers keep power
     def replug(self) -> str:
         """Fresh controllers (power-on state: no serial timeout) on a fresh pty."""
         with self._lock:

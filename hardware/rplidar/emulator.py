@@ -208,21 +208,13 @@ class RplidarEmulator(PtyEmulator):
         with self._lock:
             self._stall_until = self._clock() + duration_s
 
-    def unplug(self) -> None:
-        """Close the pty: the driver's port reports I/O errors and the path disappears."""
-        with self._lock:
-            self._endpoint.unplug()
-            self._scanning = False
-            self._pwm = 0
-            self._rx = b""
-
-    def replug(self) -> str:
-        """A fresh pty (the symlink, if any, follows it), as after a USB re-enumeration."""
-        with self._lock:
-            self._endpoint.unplug()
-            return self._endpoint.plug()
-
     # --- serving --------------------------------------------------------------------------
+    def _unplug(self) -> None:
+        self._endpoint.unplug()
+        self._scanning = False
+        self._pwm = 0
+        self._rx = b""
+
     def _wait_s(self) -> float:
         return _STREAM_POLL_S if self._scanning else _IDLE_POLL_S
 
