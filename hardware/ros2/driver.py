@@ -1,8 +1,9 @@
 """A ROS 2 robot as the loop's lidar and base: `/scan` in, `/odom` in, `/cmd_vel` out.
 
 `Ros2ScanSource` (a `hardware.interfaces.ScanSource`) and `Ros2Base` (a `Base`) ride on a shared
-`Ros2Participant`. Constructors only store settings; `open()` joins the domain and subscribes,
-`close()` leaves it (the base publishes zero on /cmd_vel first).
+`Ros2Participant`; both are `hardware.device.DeviceBase`s. Constructors only store settings;
+`open()` joins the domain and creates the device's readers and writers, `close()` leaves it (the
+base publishes zero on /cmd_vel first).
 
 Time: a sample's time is the loop's clock (`clock`) when it arrived, so staleness never depends
 on the robot's clock; the header stamp (the robot's ROS time) and frame are kept in `stamps()`
@@ -16,6 +17,7 @@ mount in use and where it came from are in `stats()`.
 
 from __future__ import annotations
 
+import abc
 import enum
 import math
 import threading
@@ -26,9 +28,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from core.types import Odometry, Scan, Twist2D
+from hardware.device import DeviceBase
 from hardware.ros2 import codec, msgs, names
 from hardware.ros2.codec import Mount2D, Reject, Stamp
 from hardware.ros2.participant import (
+    M,
     Ros2Error,
     Ros2Participant,
     Subscription,
@@ -113,6 +117,13 @@ class _Intake:
         self.last_sample_s: float | None = None
         self.stamps: deque[Stamp] = deque(maxlen=_STAMP_LOG)
 
+    def take(self, stamp: Stamp) -> None:
+        """Count a usable message that arrived at stamp.receive_s; call with `lock` held."""
+        self.received += 1
+        self.accepted += 1
+        self.last_sample_s = stamp.receive_s
+        self.stamps.append(stamp)
+
     def reject(self, reason: Reject, detail: str) -> None:
         with self.lock:
             if reason is not Reject.WRONG_TYPE:
@@ -134,10 +145,88 @@ class _Intake:
             }
 
 
+class _Ros2Device(DeviceBase, abc.ABC):
+    """What both devices share: the participant they join while open, the intake of what arrives
+    (its stamps, last sample and health line). A subclass clears what it keeps in `_forget()`
+    (called with the intake's lock held), creates its endpoints in `_create_endpoints()` and
+    removes them in `_remove_endpoints()`."""
+
+    def __init__(
+        self, participant: Ros2Participant, *, name: str, clock: Callable[[], float]
+    ) -> None:
+        super().__init__(name)
+        self.participant = participant
+        self._clock = clock
+        self._intake = _Intake()
+        self._joined = False
+
+    def _forget(self) -> None:
+        """What the device keeps from an earlier session goes (the intake's lock is held)."""
+
+    def _create_endpoints(self) -> None:
+        """Subscribe and create writers on the joined participant."""
+
+    def _remove_endpoints(self) -> None:
+        """Undo `_create_endpoints` (whatever part of it was done)."""
+
+    def _open_device(self) -> None:
+        if self.is_open:
+            return
+        with self._intake.lock:
+            self._intake.reset()
+            self._forget()
+        self.participant.open()
+        self._joined = True
+        try:
+            self._create_endpoints()
+        except Exception:
+            self.close()
+            raise
+
+    def _close_device(self) -> None:
+        self._remove_endpoints()
+        if self._joined:
+            self._joined = False
+            self.participant.close()
+
+    def _subscribe(
+        self,
+        topic: str,
+        message_type: type[M],
+        *,
+        qos: names.QosProfile,
+        on_sample: Callable[[M, float], None],
+    ) -> Subscription[M]:
+        """A subscription whose refusals are counted by the intake, stamped on the loop clock."""
+        return self.participant.subscribe(
+            topic,
+            message_type,
+            qos=qos,
+            handlers=SubscriptionHandlers(on_sample, self._intake.reject),
+            clock=self._clock,
+        )
+
+    def last_sample_s(self) -> float | None:
+        with self._intake.lock:
+            return self._intake.last_sample_s
+
+    @abc.abstractmethod
+    def stats(self) -> SourceStats:
+        """Counts since open() (each device's own stats add to them)."""
+
+    def health_text(self) -> str:
+        return health_text(self.stats())
+
+    def stamps(self) -> list[Stamp]:
+        """The latest usable messages' arrival times and header stamps, oldest first."""
+        with self._intake.lock:
+            return list(self._intake.stamps)
+
+
 # ---- the lidar ----------------------------------------------------------------------------------
 
 
-class Ros2ScanSource:
+class Ros2ScanSource(_Ros2Device):
     """sensor_msgs/LaserScan on `topic` (best effort, so reliable and best-effort laser drivers
     both match) as the loop's ScanSource.
 
@@ -157,15 +246,14 @@ class Ros2ScanSource:
         clock: Callable[[], float] = time.monotonic,
         name: str | None = None,
     ) -> None:
-        self.participant = participant
         self.topic = participant.resolve(topic)
+        super().__init__(
+            participant, name=name if name is not None else f"ros2:{self.topic}", clock=clock
+        )
         self.tf_static_topic = participant.resolve(tf_static_topic)
         self.base_frame = base_frame
         self.config_mount = mount if mount is not None else Mount2D()
         self.use_tf_static = use_tf_static
-        self.name = name if name is not None else f"ros2:{self.topic}"
-        self._clock = clock
-        self._intake = _Intake()
         self._latest: Scan | None = None
         self._ready = threading.Event()
         self._static: dict[str, msgs.TransformStamped] = {}  # child frame -> its link
@@ -173,53 +261,33 @@ class Ros2ScanSource:
         self._mount_in_use = (self.config_mount, MountSource.CONFIG)
         self._scan_sub: Subscription[msgs.LaserScan] | None = None
         self._tf_sub: Subscription[msgs.TFMessage] | None = None
-        self._joined = False
 
     # -- Device ------------------------------------------------------------------------------
 
-    def open(self) -> None:
-        if self._scan_sub is not None:
-            return
-        with self._intake.lock:
-            self._intake.reset()
-            self._latest = None
-            self._static.clear()
-            self._mounts.clear()
-            self._mount_in_use = (self.config_mount, MountSource.CONFIG)
-        self.participant.open()
-        self._joined = True
-        try:
-            if self.use_tf_static:
-                self._tf_sub = self.participant.subscribe(
-                    self.tf_static_topic,
-                    msgs.TFMessage,
-                    qos=names.TF_STATIC_SUBSCRIBER,
-                    handlers=SubscriptionHandlers(self._on_tf_static, lambda r, d: None),
-                    clock=self._clock,
-                )
-            self._scan_sub = self.participant.subscribe(
-                self.topic,
-                msgs.LaserScan,
-                qos=names.SENSOR_DATA,
-                handlers=SubscriptionHandlers(self._on_scan, self._intake.reject),
+    def _forget(self) -> None:
+        self._latest = None
+        self._static.clear()
+        self._mounts.clear()
+        self._mount_in_use = (self.config_mount, MountSource.CONFIG)
+
+    def _create_endpoints(self) -> None:
+        if self.use_tf_static:
+            self._tf_sub = self.participant.subscribe(
+                self.tf_static_topic,
+                msgs.TFMessage,
+                qos=names.TF_STATIC_SUBSCRIBER,
+                handlers=SubscriptionHandlers(self._on_tf_static, lambda r, d: None),
                 clock=self._clock,
             )
-        except Exception:
-            self.close()
-            raise
+        self._scan_sub = self._subscribe(
+            self.topic, msgs.LaserScan, qos=names.SENSOR_DATA, on_sample=self._on_scan
+        )
 
-    def close(self) -> None:
+    def _remove_endpoints(self) -> None:
         subs = [s for s in (self._scan_sub, self._tf_sub) if s is not None]
         self._scan_sub = self._tf_sub = None
         for sub in subs:
             self.participant.unsubscribe(sub)
-        if self._joined:
-            self._joined = False
-            self.participant.close()
-
-    def last_sample_s(self) -> float | None:
-        with self._intake.lock:
-            return self._intake.last_sample_s
 
     def read_scan(self, now_s: float) -> Scan | None:
         """The newest usable scan since the previous call, in the robot frame, stamped with the
@@ -245,14 +313,6 @@ class Ros2ScanSource:
             mount=mount,
             mount_source=source,
         )
-
-    def health_text(self) -> str:
-        return health_text(self.stats())
-
-    def stamps(self) -> list[Stamp]:
-        """The latest usable scans' arrival times and header stamps, oldest first."""
-        with self._intake.lock:
-            return list(self._intake.stamps)
 
     # -- receive thread -------------------------------------------------------------------------
 
@@ -283,10 +343,7 @@ class Ros2ScanSource:
         scan = codec.laserscan_to_scan(message, stamp_s=receive_s, mount=mount)
         stamp = Stamp(receive_s, codec.time_s(message.header.stamp), message.header.frame_id)
         with self._intake.lock:
-            self._intake.received += 1
-            self._intake.accepted += 1
-            self._intake.last_sample_s = receive_s
-            self._intake.stamps.append(stamp)
+            self._intake.take(stamp)
             self._mount_in_use = (mount, source)
             self._latest = scan
         self._ready.set()
@@ -295,7 +352,7 @@ class Ros2ScanSource:
 # ---- the base ------------------------------------------------------------------------------------
 
 
-class Ros2Base:
+class Ros2Base(_Ros2Device):
     """nav_msgs/Odometry on `odom_topic` in (best effort), body velocity on `cmd_topic` out
     (reliable, volatile: what base controllers subscribe), as the loop's Base.
 
@@ -314,15 +371,16 @@ class Ros2Base:
         stamp_clock: Callable[[], float] = time.time,
         name: str | None = None,
     ) -> None:
-        self.participant = participant
         self.cmd_topic = participant.resolve(cmd_topic)
         self.odom_topic = participant.resolve(odom_topic)
+        super().__init__(
+            participant,
+            name=name if name is not None else f"ros2:{self.cmd_topic},{self.odom_topic}",
+            clock=clock,
+        )
         self.cmd_vel_type = cmd_vel_type
         self.base_frame = base_frame
-        self.name = name if name is not None else f"ros2:{self.cmd_topic},{self.odom_topic}"
-        self._clock = clock
         self._stamp_clock = stamp_clock
-        self._intake = _Intake()
         self._latest: Odometry | None = None
         self._odom_sub: Subscription[msgs.Odometry] | None = None
         self._twist_writer: Writer[msgs.Twist] | None = None
@@ -330,40 +388,28 @@ class Ros2Base:
         self._written = 0
         self._non_finite = 0
         self._last_twist = Twist2D.zero()
-        self._joined = False
 
     # -- Device ------------------------------------------------------------------------------
 
-    def open(self) -> None:
-        if self._odom_sub is not None:
-            return
-        with self._intake.lock:
-            self._intake.reset()
-            self._latest = None
-        self.participant.open()
-        self._joined = True
-        try:
-            if self.cmd_vel_type is CmdVelType.TWIST:
-                self._twist_writer = self.participant.writer(
-                    self.cmd_topic, msgs.Twist, qos=names.CMD_VEL
-                )
-            else:
-                self._stamped_writer = self.participant.writer(
-                    self.cmd_topic, msgs.TwistStamped, qos=names.CMD_VEL
-                )
-            self._odom_sub = self.participant.subscribe(
-                self.odom_topic,
-                msgs.Odometry,
-                qos=names.SENSOR_DATA,
-                handlers=SubscriptionHandlers(self._on_odom, self._intake.reject),
-                clock=self._clock,
-            )
-        except Exception:
-            self.close()
-            raise
+    def _forget(self) -> None:
+        self._latest = None
 
-    def close(self) -> None:
-        """Publish zero on /cmd_vel (and wait briefly for it to be acknowledged), then leave."""
+    def _create_endpoints(self) -> None:
+        if self.cmd_vel_type is CmdVelType.TWIST:
+            self._twist_writer = self.participant.writer(
+                self.cmd_topic, msgs.Twist, qos=names.CMD_VEL
+            )
+        else:
+            self._stamped_writer = self.participant.writer(
+                self.cmd_topic, msgs.TwistStamped, qos=names.CMD_VEL
+            )
+        self._odom_sub = self._subscribe(
+            self.odom_topic, msgs.Odometry, qos=names.SENSOR_DATA, on_sample=self._on_odom
+        )
+
+    def _remove_endpoints(self) -> None:
+        """Publish zero on /cmd_vel (and wait briefly for it to be acknowledged), then remove
+        the endpoints."""
         had_writer = self._twist_writer is not None or self._stamped_writer is not None
         if had_writer:
             try:
@@ -377,13 +423,6 @@ class Ros2Base:
         self._twist_writer = self._stamped_writer = None
         if sub is not None:
             self.participant.unsubscribe(sub)
-        if self._joined:
-            self._joined = False
-            self.participant.close()
-
-    def last_sample_s(self) -> float | None:
-        with self._intake.lock:
-            return self._intake.last_sample_s
 
     def read_odometry(self, now_s: float) -> Odometry | None:
         """The newest usable odometry since the previous call, stamped with the loop clock at
@@ -430,13 +469,6 @@ class Ros2Base:
             matched_readers=0 if writer is None else writer.matched_readers(),
         )
 
-    def health_text(self) -> str:
-        return health_text(self.stats())
-
-    def stamps(self) -> list[Stamp]:
-        with self._intake.lock:
-            return list(self._intake.stamps)
-
     # -- receive thread -------------------------------------------------------------------------
 
     def _on_odom(self, message: msgs.Odometry, receive_s: float) -> None:
@@ -447,8 +479,5 @@ class Ros2Base:
         odom = codec.odometry_from_msg(message, stamp_s=receive_s)
         stamp = Stamp(receive_s, codec.time_s(message.header.stamp), message.child_frame_id)
         with self._intake.lock:
-            self._intake.received += 1
-            self._intake.accepted += 1
-            self._intake.last_sample_s = receive_s
-            self._intake.stamps.append(stamp)
+            self._intake.take(stamp)
             self._latest = odom

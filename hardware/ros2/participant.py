@@ -56,6 +56,7 @@ from hardware.ros2.codec import Reject
 from hardware.ros2.names import Durability, QosProfile, Reliability
 
 M = TypeVar("M", bound=IdlStruct)
+_E = TypeVar("_E")
 
 _ANY_STATE = SampleState.Any | ViewState.Any | InstanceState.Any
 _WAIT_S = 0.2  # the receive thread re-checks for a stop at least this often
@@ -379,12 +380,26 @@ class Ros2Participant:
                     f"not {message_type.__name__}"
                 )
             return existing
-        try:
-            topic: Topic[Any] = Topic(live.participant, dds_topic, message_type)
-        except DDSException as err:
-            raise Ros2Error(f"{dds_topic} on domain {self.domain_id}: {err}") from None
+        topic: Topic[Any] = self._created(
+            dds_topic, lambda: Topic(live.participant, dds_topic, message_type)
+        )
         live.topics[dds_topic] = topic
         return topic
+
+    def _created(self, dds_topic: str, make: Callable[[], _E]) -> _E:
+        """make(), a DDS entity of `dds_topic`; Ros2Error naming the topic if DDS refuses."""
+        try:
+            return make()
+        except DDSException as err:
+            raise Ros2Error(f"{dds_topic} on domain {self.domain_id}: {err}") from None
+
+    def _ros_topic(
+        self, live: _Live, topic: str, message_type: type[IdlStruct]
+    ) -> tuple[str, str, Topic[Any]]:
+        """`topic` resolved here -> (its ROS name, its DDS name, the DDS topic)."""
+        ros_name = self.resolve(topic)
+        dds_name = names.ROS_TOPIC_PREFIX + ros_name
+        return ros_name, dds_name, self._topic(live, dds_name, message_type)
 
     # -- endpoints -------------------------------------------------------------------------------
 
@@ -400,13 +415,10 @@ class Ros2Participant:
         """Read ROS topic `topic` (resolved in the namespace) from now on."""
         with self._lock:
             live = self._require(f"subscribe {topic}")
-            ros_name = self.resolve(topic)
-            dds_name = names.ROS_TOPIC_PREFIX + ros_name
-            dds_topic = self._topic(live, dds_name, message_type)
-            try:
-                reader: DataReader[M] = DataReader(live.participant, dds_topic, cyclone_qos(qos))
-            except DDSException as err:
-                raise Ros2Error(f"{dds_name} on domain {self.domain_id}: {err}") from None
+            ros_name, dds_name, dds_topic = self._ros_topic(live, topic, message_type)
+            reader: DataReader[M] = self._created(
+                dds_name, lambda: DataReader(live.participant, dds_topic, cyclone_qos(qos))
+            )
             condition = ReadCondition(reader, _ANY_STATE)
             sub = Subscription(
                 ros_topic=ros_name,
@@ -441,13 +453,10 @@ class Ros2Participant:
         returned object (or until the participant closes)."""
         with self._lock:
             live = self._require(f"write {topic}")
-            ros_name = self.resolve(topic)
-            dds_name = names.ROS_TOPIC_PREFIX + ros_name
-            dds_topic = self._topic(live, dds_name, message_type)
-            try:
-                writer: DataWriter[M] = DataWriter(live.participant, dds_topic, cyclone_qos(qos))
-            except DDSException as err:
-                raise Ros2Error(f"{dds_name} on domain {self.domain_id}: {err}") from None
+            ros_name, dds_name, dds_topic = self._ros_topic(live, topic, message_type)
+            writer: DataWriter[M] = self._created(
+                dds_name, lambda: DataWriter(live.participant, dds_topic, cyclone_qos(qos))
+            )
             return Writer(ros_topic=ros_name, writer=writer)
 
     def graph(self) -> GraphSnapshot:

@@ -30,7 +30,7 @@ from core.types import Odometry, Pose2D, Scan, Twist2D
 from hardware.ros2 import codec, msgs, names
 from hardware.ros2.codec import Mount2D, Reject
 from hardware.ros2.driver import CmdVelType
-from hardware.ros2.participant import Ros2Participant, SubscriptionHandlers, Writer
+from hardware.ros2.participant import M, Ros2Participant, SubscriptionHandlers, Writer
 from hardware.sim.sources import Simulation
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
@@ -153,21 +153,9 @@ class Ros2RobotTwin:
             )
         )
         if p.cmd_vel_type is CmdVelType.TWIST:
-            part.subscribe(
-                p.cmd_topic,
-                msgs.Twist,
-                qos=names.CMD_VEL,
-                handlers=SubscriptionHandlers(self._on_twist, self._on_refused),
-                clock=self._clock,
-            )
+            self._listen(msgs.Twist, self._on_twist)
         else:
-            part.subscribe(
-                p.cmd_topic,
-                msgs.TwistStamped,
-                qos=names.CMD_VEL,
-                handlers=SubscriptionHandlers(self._on_twist_stamped, self._on_refused),
-                clock=self._clock,
-            )
+            self._listen(msgs.TwistStamped, self._on_twist_stamped)
         self._t0 = self._clock() - self.sim.t_s
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="ros2-twin", daemon=True)
@@ -205,6 +193,15 @@ class Ros2RobotTwin:
             )
 
     # -- commands (receive thread) -------------------------------------------------------------
+
+    def _listen(self, message_type: type[M], on_sample: Callable[[M, float], None]) -> None:
+        self.participant.subscribe(
+            self.params.cmd_topic,
+            message_type,
+            qos=names.CMD_VEL,
+            handlers=SubscriptionHandlers(on_sample, self._on_refused),
+            clock=self._clock,
+        )
 
     def _on_twist(self, message: msgs.Twist, receive_s: float) -> None:
         if codec.check_twist(message) is not None:
