@@ -13,8 +13,8 @@ command-line loop, and the recording the EMG emulators play.
   loop sleeps `unplugged_poll_s` and calls `_serve_unplugged()` (a device that keeps power
   keeps its clocks). The fault hooks `unplug()` / `replug()` pull and reinsert the cable: under
   `_lock` they run the `_unplug()` / `_plug()` hooks, where a subclass also resets what the real
-  device loses; one whose device behaves otherwise (keeps power, or ignores a replug while
-  plugged) overrides them.
+  device loses; one whose device does otherwise on a replug (powers up afresh, or ignores a
+  replug while plugged) overrides `replug`.
 - `serve_until_interrupted(emulators, out)`: `semg emulate NAME`'s body: start each emulator,
   print its path (or, for one that is not on a pty, the line that names it), wait for Ctrl-C,
   stop them; exit code 0.
@@ -212,8 +212,8 @@ class PtyEmulator:
 
 
 class Servable(Protocol):
-    """What `serve_until_interrupted` runs: start() -> the path to open (the line that tells a
-    consumer where to find it); stop()."""
+    """What `serve_until_interrupted` runs: start() -> the line to print (the path a driver
+    opens, or the line that names a stream that is not on a pty); stop()."""
 
     def start(self) -> str: ...
 

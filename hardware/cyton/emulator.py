@@ -51,8 +51,8 @@ BANNER = (
     b"LIS3DH Device ID: 0x33\nFirmware: v3.1.2 (emulated)\n"
 )
 MYO_VOLTS_PER_COUNT = 10e-6
-"""Volts given to one raw Myo count when a Myo recording is played as a Cyton (a fist's ~40
-counts become ~0.4 mV, a forearm sEMG level)."""
+"""Volts given to one raw Myo count when a Myo recording is played as a Cyton: chosen so that a
+recorded grip lands at a forearm sEMG level (a fraction of a millivolt)."""
 _IDLE_POLL_S = 0.05
 _STREAM_POLL_S = 0.004
 _MAX_BURST = 250  # packets per write at most (after a stall no more than a second's catch-up)

@@ -3,7 +3,7 @@
 - `push_to_stiffness_latency`: an outlet in this process pushes a chunk every chunk_s; a reader
   polls the source every poll_s and feeds the stiffness estimator. Latency of a chunk: from the
   outlet's push_chunk call to the end of the estimator update that includes its last sample.
-  (In the console the update waits for the next 20 Hz tick on top of this: 0 .. 50 ms.)
+  (In the console the update also waits for the loop's next tick: up to one loop period.)
 - `emg_path_cpu`: the outlet runs in another process (`python -m hardware.lsl.emulator`); this
   process runs only the source and the estimator, read and updated once per 50 ms tick as the
   loop does. CPU = this process's CPU time (every thread: liblsl's receiver, the reader, the

@@ -192,7 +192,6 @@ class Subscription(Generic[M]):
         self,
         *,
         ros_topic: str,
-        dds_topic: str,
         message_type: type[M],
         reader: DataReader[M],
         condition: ReadCondition,
@@ -200,7 +199,6 @@ class Subscription(Generic[M]):
         clock: Callable[[], float],
     ) -> None:
         self.ros_topic = ros_topic
-        self.dds_topic = dds_topic
         self.message_type = message_type
         self.dds_type = message_type.__idl_typename__
         self.reader = reader
@@ -422,7 +420,6 @@ class Ros2Participant:
             condition = ReadCondition(reader, _ANY_STATE)
             sub = Subscription(
                 ros_topic=ros_name,
-                dds_topic=dds_name,
                 message_type=message_type,
                 reader=reader,
                 condition=condition,
