@@ -1,6 +1,6 @@
 """hardware.emulation: the pty endpoint (bytes both ways, the symlink that follows replugs, a
-full buffer that does not block), an emulator served through pyserial, and the command-line
-loop's start / print / stop order."""
+full buffer that does not block), an emulator served through pyserial with the base's unplug /
+replug hooks, the command-line loop's start / print / stop order, and the looping recording."""
 
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import serial
 
-from hardware.emulation import PtyEmulator, PtyEndpoint, serve_until_interrupted
+from hardware.emulation import LoopingSamples, PtyEmulator, PtyEndpoint, serve_until_interrupted
 
 
 def test_endpoint_carries_bytes_both_ways() -> None:
@@ -74,17 +75,23 @@ def test_a_full_buffer_takes_part_then_nothing_and_never_blocks() -> None:
 
 
 class UpperEcho(PtyEmulator):
-    """Answers every byte with its upper case; counts the polls while unplugged."""
+    """Answers every byte with its upper case; counts plugs, unplugs and the polls while
+    unplugged. unplug() / replug() are the base's."""
 
     def __init__(self, link_path: str | None = None) -> None:
         super().__init__(thread_name="echo-emulator", link_path=link_path, unplugged_poll_s=0.005)
         self.unplugged_polls = 0
         self.polled_unplugged = threading.Event()
         self.plugs = 0
+        self.unplugs = 0
 
     def _plug(self) -> str:
         self.plugs += 1
         return super()._plug()
+
+    def _unplug(self) -> None:
+        self.unplugs += 1
+        super()._unplug()
 
     def _serve_step(self, data: bytes) -> None:
         if data:
@@ -94,14 +101,6 @@ class UpperEcho(PtyEmulator):
         self.unplugged_polls += 1
         if self.unplugged_polls >= 3:
             self.polled_unplugged.set()
-
-    def unplug(self) -> None:
-        with self._lock:
-            self._endpoint.unplug()
-
-    def replug(self) -> str:
-        with self._lock:
-            return self._plug()
 
 
 def test_emulator_serves_a_driver_through_pyserial_and_survives_replug() -> None:
@@ -114,13 +113,14 @@ def test_emulator_serves_a_driver_through_pyserial_and_survives_replug() -> None
         with pytest.raises(RuntimeError, match="echo-emulator: already started"):
             emu.start()
         emu.unplug()
-        assert emu.path is None
+        assert emu.path is None and emu.unplugs == 1
         assert emu.polled_unplugged.wait(2.0)
         new_path = emu.replug()
+        assert (emu.plugs, emu.unplugs) == (2, 2)  # replug: the hooks in the order of a cable
         with serial.serial_for_url(new_path, baudrate=115200, timeout=1.0) as port:
             port.write(b"info")
             assert port.read(4) == b"INFO"
-    assert emu.path is None  # stop() closed the pty
+    assert emu.path is None and emu.unplugs == 3  # stop() closed the pty through the hook
 
 
 class FakeEmulator:
@@ -158,3 +158,16 @@ def test_serve_stops_what_started_when_a_start_fails() -> None:
         serve_until_interrupted(emulators, out, wait=_interrupt)
     assert log == ["start 1", "stop 1"]
     assert out.getvalue() == "/dev/pts/1\n"
+
+
+def test_looping_samples_hand_out_rows_in_order_and_wrap() -> None:
+    rows = np.arange(10, dtype=np.int16).reshape(5, 2)
+    provider = LoopingSamples(rows)
+    got = [provider(n) for n in (3, 3, 4, 0, 11)]
+    # row indices by hand: 0 1 2 | 3 4 0 | 1 2 3 4 | - | 0 1 2 3 4 0 1 2 3 4 0
+    expected = [[0, 1, 2], [3, 4, 0], [1, 2, 3, 4], [], [0, 1, 2, 3, 4, 0, 1, 2, 3, 4, 0]]
+    for block, idx in zip(got, expected, strict=True):
+        assert block.dtype == np.int16 and block.shape == (len(idx), 2)
+        np.testing.assert_array_equal(block, rows[idx])
+    with pytest.raises(ValueError, match=r"expected shape \(n >= 1, C\), got \(0, 2\)"):
+        LoopingSamples(np.zeros((0, 2)))
