@@ -11,7 +11,8 @@ stops advancing, so the loop sees the source stale) and the thread re-runs the w
 sequence with the driver's back-off until it succeeds or close() comes. close() stops the thread
 and hands the port to `_shutdown_port`.
 
-A subclass names its device and error type (`DEVICE`, `ERROR`, `STREAM`), implements
+A subclass names its device, its error type and its codec's (`DEVICE`, `ERROR`,
+`PROTOCOL_ERRORS`, `STREAM`), implements
 `_connect()` (`_open_port()`, then the start sequence inside `_starting(port)`, returning the
 port and the bytes that followed the last reply) and `_ingest(data)` (decode, stamp under
 `self._lock`), and may override `_link_up(reconnect=...)` (reset its decoder) and
