@@ -18,6 +18,7 @@ units come from each field's declaration (core.params).
              # the Cyton's gain ...
 [hardware.ros2]  # hardware.ros2.devices.Ros2Params: domain, namespace, cmd_vel_type, ...
 [gestures]   # core.gestures.GestureParams: the classifier's post-processing and command map
+[operator]   # hardware.sim.operator.OperatorParams: the study's simulated operator
 ```
 
 Rules across sections (`Config` checks them; the message names both keys):
@@ -54,6 +55,7 @@ from core.mpc import MpcParams
 from core.ntbug import NTBugParams
 from core.params import ParamError, Ref, check_params, param, show_number
 from core.safety import SafetyParams
+from hardware.sim.operator import OperatorParams
 
 _ONE_PERIOD = Ref("period_s")
 _ARMBAND = GestureSourceMode.ARMBAND
@@ -94,6 +96,7 @@ class Config:
     robot: MecanumGeometry = field(default_factory=MecanumGeometry)
     hardware: HardwareParams = field(default_factory=HardwareParams)
     gestures: GestureParams = field(default_factory=GestureParams)
+    operator: OperatorParams = field(default_factory=OperatorParams)
 
     def __post_init__(self) -> None:
         period_s = self.loop.period_s

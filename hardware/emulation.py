@@ -1,5 +1,5 @@
-"""What every device emulator shares: the pty it serves, the thread that serves it, and the
-command-line loop.
+"""What every device emulator shares: the pty it serves, the thread that serves it, the
+command-line loop, and the recording the EMG emulators play.
 
 - `PtyEndpoint`: the emulator's end of one pseudo-terminal (`hardware.ptyutil`), plugged or
   not, with an optional symlink that always points at the current slave (it plays a udev name
@@ -11,10 +11,15 @@ command-line loop.
   `_wait_s()` for bytes from the driver, then, under the emulator's lock, hand them to
   `_serve_step(data)` (b"" when none came), which answers and streams. While unplugged the
   loop sleeps `unplugged_poll_s` and calls `_serve_unplugged()` (a device that keeps power
-  keeps its clocks). A subclass's fault hooks (`unplug`, `replug`) call `_endpoint.plug()` /
-  `unplug()` under `_lock` and reset what the real device would lose.
+  keeps its clocks). The fault hooks `unplug()` / `replug()` pull and reinsert the cable: under
+  `_lock` they run the `_unplug()` / `_plug()` hooks, where a subclass also resets what the real
+  device loses; one whose device does otherwise on a replug (powers up afresh, or ignores a
+  replug while plugged) overrides `replug`.
 - `serve_until_interrupted(emulators, out)`: `semg emulate NAME`'s body: start each emulator,
-  print its path, wait for Ctrl-C, stop them; exit code 0.
+  print its path (or, for one that is not on a pty, the line that names it), wait for Ctrl-C,
+  stop them; exit code 0.
+- `LoopingSamples`: an (n, C) recording handed out n samples at a time, wrapping at the end:
+  the EMG emulators' provider of a CSV (Myo, Cyton, LSL).
 
 A new emulator subclasses `PtyEmulator`, passes its thread name and symlink to
 `super().__init__`, implements `_serve_step` (parse requests with its codec, reply with
@@ -31,11 +36,15 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Protocol, Self, TextIO
+from typing import Generic, Protocol, Self, TextIO, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
 
 from hardware.ptyutil import PtyPair, open_pty_pair
 
 _READ_BYTES = 4096
+_S = TypeVar("_S", bound=np.generic)
 
 
 class PtyEndpoint:
@@ -146,13 +155,27 @@ class PtyEmulator:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
+    # --- fault hooks ----------------------------------------------------------------------
+    def unplug(self) -> None:
+        """Close the pty: the driver's port reports I/O errors and the path disappears."""
+        with self._lock:
+            self._unplug()
+
+    def replug(self) -> str:
+        """A fresh pty (the symlink, if any, follows it), as after a USB re-enumeration; returns
+        the path to open."""
+        with self._lock:
+            self._unplug()
+            return self._plug()
+
     # --- hooks ----------------------------------------------------------------------------
     def _plug(self) -> str:
-        """Called under the lock by start(); a subclass resets the device's state here too."""
+        """Called under the lock by start() and replug()."""
         return self._endpoint.plug()
 
     def _unplug(self) -> None:
-        """Called under the lock by stop()."""
+        """Called under the lock by stop() and unplug(); a subclass resets what the device loses
+        without power here too."""
         self._endpoint.unplug()
 
     def _wait_s(self) -> float:
@@ -189,7 +212,8 @@ class PtyEmulator:
 
 
 class Servable(Protocol):
-    """What `serve_until_interrupted` runs: start() -> the path to open; stop()."""
+    """What `serve_until_interrupted` runs: start() -> the line to print (the path a driver
+    opens, or the line that names a stream that is not on a pty); stop()."""
 
     def start(self) -> str: ...
 
@@ -223,3 +247,20 @@ def serve_until_interrupted(
         for emulator in reversed(started):
             emulator.stop()
     return 0
+
+
+class LoopingSamples(Generic[_S]):
+    """An (n, C) recording handed out in order, `provider(k)` -> the next (k, C), wrapping at the
+    end (see the module docstring)."""
+
+    def __init__(self, samples: NDArray[_S]) -> None:
+        arr = np.asarray(samples)
+        if arr.ndim != 2 or arr.shape[0] == 0:
+            raise ValueError(f"samples: expected shape (n >= 1, C), got {arr.shape}")
+        self.samples = arr
+        self._i = 0
+
+    def __call__(self, n: int) -> NDArray[_S]:
+        idx = (self._i + np.arange(n)) % self.samples.shape[0]
+        self._i = (self._i + n) % self.samples.shape[0]
+        return self.samples[idx]
