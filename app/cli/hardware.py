@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -27,10 +27,11 @@ from serial.tools import list_ports
 from app import ros2_twin
 from app.cli.parser import OneLineParser
 from app.errors import UserError
-from app.scenario import load_scenario, to_world
+from app.scenario import Scenario, load_scenario, to_world
 from core.types import Pose2D
 from hardware.cyton.emulator import main as cyton_main
-from hardware.hil import start_hil
+from hardware.emulation import serve_until_interrupted
+from hardware.hil import HilRig, start_hil
 from hardware.lsl.emulator import main as lsl_main
 from hardware.lsl.streams import list_streams
 from hardware.myo.driver import MyoDriver, MyoRole
@@ -76,27 +77,33 @@ def _emulator_main(name: str) -> Callable[[list[str]], int]:
     return roboclaw_main
 
 
+class _HilEmulators:
+    """`semg emulate all` as one servable: the four emulators joined by one world."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.rig: HilRig | None = None
+
+    def start(self) -> str:
+        sc = self.scenario
+        x0, y0 = sc.robot.start_xy_m
+        poses = [(e.t_s, e.gesture) for e in sc.operator]
+        self.rig = start_hil(to_world(sc), start=Pose2D(x0, y0, 0.0), poses=poses)
+        paths = self.rig.paths
+        return json.dumps(paths) + (
+            "\nsemg emulate all: drive it with semg console --emg myo:{emg} --gestures "
+            "myo:{gestures} --lidar rplidar:{lidar} --base roboclaw:{base}".format(**paths)
+        )
+
+    def stop(self) -> None:
+        if self.rig is not None:
+            self.rig.stop()
+
+
 def run_emulate(args: argparse.Namespace) -> int:
     if args.device != "all":
         return int(_emulator_main(args.device)(list(args.rest)))
-    scenario = load_scenario(args.scenario)
-    poses = [(e.t_s, e.gesture) for e in scenario.operator]
-    x0, y0 = scenario.robot.start_xy_m
-    rig = start_hil(to_world(scenario), start=Pose2D(x0, y0, 0.0), poses=poses)
-    print(json.dumps(rig.paths), flush=True)
-    print(
-        "semg emulate all: drive it with semg console --emg myo:{emg} --gestures "
-        "myo:{gestures} --lidar rplidar:{lidar} --base roboclaw:{base}".format(**rig.paths),
-        flush=True,
-    )
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        rig.stop()
-    return 0
+    return serve_until_interrupted([_HilEmulators(load_scenario(args.scenario))], sys.stdout)
 
 
 def _probe(device: str, kind: str) -> str:
