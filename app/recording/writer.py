@@ -185,20 +185,23 @@ class _Costmap:
 
 
 class McapRecorder:
-    """Synchronous recorder to one MCAP file (and its rotation parts). Opens in `start`."""
+    """Synchronous recorder to one MCAP file (and its rotation parts). Opens in `start`.
+    source: what produced the ticks, for the session message (default_source when None)."""
+
+    default_source = "sim"
 
     def __init__(
         self,
         path: str | Path,
         *,
         params: RecorderParams | None = None,
-        source: str = "sim",
+        source: str | None = None,
         log: Callable[[str], None] = _stderr_line,
         opener: Opener = _open_file,
     ) -> None:
         self.path = Path(path)
         self.params = params or RecorderParams()
-        self.source = source
+        self.source = self.default_source if source is None else source
         self._log = log
         self._opener = opener
         self._stream: IO[bytes] | None = None
@@ -404,41 +407,16 @@ class McapRecorder:
             self._close_stream()
 
 
-class ThreadedRecorder:
+class ThreadedRecorder(McapRecorder):
     """`McapRecorder` behind a queue and a writer thread: the loop thread only snapshots."""
 
-    def __init__(
-        self,
-        path: str | Path,
-        *,
-        params: RecorderParams | None = None,
-        source: str = "console",
-        log: Callable[[str], None] = _stderr_line,
-        opener: Opener = _open_file,
-    ) -> None:
-        self.inner = McapRecorder(path, params=params, source=source, log=log, opener=opener)
-        self._log = log
-        self._queue: queue.Queue[tuple[TickRecord, LiveExtras, _Costmap | None] | None] = (
-            queue.Queue(maxsize=self.inner.params.queue_ticks)
-        )
-        self._thread: threading.Thread | None = None
-        self.dropped_ticks = 0
-
-    @property
-    def path(self) -> Path:
-        return self.inner.path
-
-    @property
-    def paths(self) -> list[Path]:
-        return self.inner.paths
-
-    @property
-    def error(self) -> str | None:
-        return self.inner.error
+    default_source = "console"
+    _thread: threading.Thread | None = None
+    dropped_ticks = 0
 
     @property
     def recording(self) -> bool:
-        return self._thread is not None and self.inner.recording
+        return self._thread is not None and super().recording
 
     def start(
         self,
@@ -448,7 +426,10 @@ class ThreadedRecorder:
         seed: int | None = None,
         devices: dict[str, Any] | None = None,
     ) -> None:
-        self.inner.start(config=config, scenario=scenario, seed=seed, devices=devices)
+        super().start(config=config, scenario=scenario, seed=seed, devices=devices)
+        self._queue: queue.Queue[tuple[TickRecord, LiveExtras, _Costmap | None] | None] = (
+            queue.Queue(maxsize=self.params.queue_ticks)
+        )
         self._thread = threading.Thread(target=self._run, name="semg-recorder", daemon=True)
         self._thread.start()
 
@@ -456,16 +437,16 @@ class ThreadedRecorder:
         self, rec: TickRecord, *, loop: Any = None, clearance_m: float | None = None
     ) -> None:
         """Called on the loop's thread: snapshot and enqueue, never block, never raise."""
-        if self._thread is None or not self.inner.recording:
+        if not self.recording:
             return
-        extras = live_extras(loop, rec, clearance_m, self.inner.stamps)
-        item = (rec, extras, self.inner._costmap_due(rec.t_s, loop))
+        extras = live_extras(loop, rec, clearance_m, self.stamps)
+        item = (rec, extras, self._costmap_due(rec.t_s, loop))
         try:
             self._queue.put_nowait(item)
         except queue.Full:
             if self.dropped_ticks == 0:
                 self._log(
-                    f"semg: {self.inner.path}: recorder queue full, dropping ticks "
+                    f"semg: {self.path}: recorder queue full, dropping ticks "
                     "(the recording will not replay exactly)"
                 )
             self.dropped_ticks += 1
@@ -476,7 +457,7 @@ class ThreadedRecorder:
             if item is None:
                 return
             rec, extras, costmap = item
-            self.inner.write_prepared(rec, extras, costmap)
+            self.write_prepared(rec, extras, costmap)
 
     def close(self) -> None:
         """Drain the queue, then close the file."""
@@ -484,13 +465,10 @@ class ThreadedRecorder:
         if thread is not None:
             self._queue.put(None)
             thread.join()
-        self.inner.close()
+        super().close()
 
     def __enter__(self) -> ThreadedRecorder:
         return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 class SessionRecorder:
