@@ -40,6 +40,7 @@ Any rate, any units (issue 14):
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -346,7 +347,10 @@ class StiffnessEstimator:
         w = self._params.window_n
         # The window's sums from the ring (oldest first) and the chunk, recomputed every update
         # so no rounding error accumulates over a long stream.
-        ext = np.concatenate([self._ring[(self._head + np.arange(w)) % w], a.astype(np.float64)])
+        ext = cast(
+            NDArray[np.float64],
+            np.concatenate([self._ring[(self._head + np.arange(w)) % w], a.astype(np.float64)]),
+        )
         csum = np.cumsum(ext)
         sums = csum[w : w + n] - csum[:n]
         zeta = stiffness(sums / float(w), self._params.alpha)

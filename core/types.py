@@ -66,6 +66,10 @@ class Scan:
             return np.isfinite(r) & (r > max(self.range_min_m, 0.0)) & (r < self.range_max_m)
 
 
+EmgSamples = NDArray[np.int16] | NDArray[np.float64]
+"""Raw EMG in a source's units: int16 for the Myo, float64 for an amplifier."""
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class EmgChunk:
     """Raw EMG samples that arrived since the last read.
@@ -77,7 +81,7 @@ class EmgChunk:
     """
 
     stamps_s: NDArray[np.float64]
-    samples: NDArray[np.int16] | NDArray[np.float64]
+    samples: EmgSamples
 
     @staticmethod
     def empty(n_channels: int = 8) -> EmgChunk:

@@ -30,6 +30,7 @@ import itertools
 import math
 import threading
 from collections.abc import Mapping
+from typing import cast
 
 import numpy as np
 
@@ -44,7 +45,7 @@ from core.gestures import (
     PostParams,
     check_command_map,
 )
-from core.types import EmgChunk, Gesture, GestureEvent, GestureOrigin
+from core.types import EmgChunk, EmgSamples, Gesture, GestureEvent, GestureOrigin
 from hardware.interfaces import EmgSource
 from hardware.stream_info import emg_stream_info
 
@@ -178,7 +179,7 @@ class ClassifierGestureSource:
             return EmgChunk.empty()
         return EmgChunk(
             np.concatenate([c.stamps_s for c in chunks]),
-            np.concatenate([c.samples for c in chunks]),
+            cast(EmgSamples, np.concatenate([c.samples for c in chunks])),
         )
 
     def stop_capture(self) -> None:

@@ -366,7 +366,7 @@ class McapRecorder:
         self._writer = writer
         self._channels = {}
         assert self._session is not None
-        session = dict(self._session, part=part)
+        session: dict[str, Any] = dict(self._session, part=part)
         self._add(S.SESSION, session, 0)
         writer.add_metadata(
             "semg",

@@ -43,13 +43,14 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import pylsl
 from numpy.typing import NDArray
 
 from core.emg_stream import EmgStreamInfo
-from core.types import EmgChunk
+from core.types import EmgChunk, EmgSamples
 from hardware.device import Backoff, Driver, LinkStats
 from hardware.lsl.streams import LslError, emg_stream_info, lsl_predicate
 
@@ -184,9 +185,9 @@ class LslEmgSource(Driver):
         if not parts:
             return EmgChunk(np.zeros(0), np.zeros((0, n_ch)))
         if len(parts) == 1:
-            return EmgChunk(parts[0][0], parts[0][1])  # type: ignore[arg-type]
+            return EmgChunk(parts[0][0], cast(EmgSamples, parts[0][1]))
         stamps = np.concatenate([p[0] for p in parts])
-        return EmgChunk(stamps, np.concatenate([p[1] for p in parts]))
+        return EmgChunk(stamps, cast(EmgSamples, np.concatenate([p[1] for p in parts])))
 
     @property
     def stats(self) -> LslStats:
