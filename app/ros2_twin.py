@@ -13,10 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
-import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -24,6 +21,7 @@ from app.config import load_config
 from app.errors import UserError
 from app.scenario import Scenario, load_scenario, to_world
 from core.types import Pose2D
+from hardware.emulation import StopSignals
 from hardware.ros2.driver import CmdVelType
 from hardware.ros2.names import Ros2NameError
 from hardware.ros2.participant import Ros2Error, Ros2Participant
@@ -110,38 +108,25 @@ def run(args: argparse.Namespace) -> int:
     except (Ros2NameError, ValueError) as err:
         raise UserError(f"{PROG}: {err}") from None
     twin = build_twin(scenario, participant=participant, params=params, config_path=args.config)
-    done = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        done.set()
-
-    previous = signal.signal(signal.SIGTERM, on_signal)
-    try:
-        twin.start()
-    except Ros2Error as err:
-        signal.signal(signal.SIGTERM, previous)
-        raise UserError(f"{PROG}: {err}") from None
-    ns = participant.namespace or "/"
-    print(
-        f"{PROG}: {scenario.name} on ROS 2 domain {participant.domain_id}, namespace {ns}: "
-        f"publishing {participant.resolve('scan')}, {participant.resolve('odom')}, "
-        f"{participant.resolve('tf')}, listening on {participant.resolve('cmd_vel')}; drive it "
-        f"with semg console --lidar ros2 --base ros2 --ros2-domain {participant.domain_id}"
-        + (f" --ros2-namespace {participant.namespace}" if participant.namespace else ""),
-        flush=True,
-    )
-    deadline = None if args.duration_s is None else time.monotonic() + args.duration_s
-    try:
-        while not done.is_set():
-            timeout = 1.0 if deadline is None else max(0.0, deadline - time.monotonic())
-            if done.wait(min(1.0, timeout)) or (deadline is not None and timeout <= 0.0):
-                break
-    except KeyboardInterrupt:
-        pass
-    finally:
-        twin.stop()
-        signal.signal(signal.SIGTERM, previous)
-        print(json.dumps(summary(twin.status())), flush=True)
+    with StopSignals() as signals:
+        try:
+            twin.start()
+        except Ros2Error as err:
+            raise UserError(f"{PROG}: {err}") from None
+        ns = participant.namespace or "/"
+        print(
+            f"{PROG}: {scenario.name} on ROS 2 domain {participant.domain_id}, namespace {ns}: "
+            f"publishing {participant.resolve('scan')}, {participant.resolve('odom')}, "
+            f"{participant.resolve('tf')}, listening on {participant.resolve('cmd_vel')}; drive "
+            f"it with semg console --lidar ros2 --base ros2 --ros2-domain {participant.domain_id}"
+            + (f" --ros2-namespace {participant.namespace}" if participant.namespace else ""),
+            flush=True,
+        )
+        try:
+            signals.wait(args.duration_s)
+        finally:
+            twin.stop()
+            print(json.dumps(summary(twin.status())), flush=True)
     return 0
 
 

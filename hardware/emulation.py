@@ -32,11 +32,12 @@ from __future__ import annotations
 import contextlib
 import os
 import select
+import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Generic, Protocol, Self, TextIO, TypeVar
+from typing import Any, Generic, Protocol, Self, TextIO, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -220,32 +221,71 @@ class Servable(Protocol):
     def stop(self) -> None: ...
 
 
-def _sleep_forever() -> None:
-    while True:
-        time.sleep(1.0)
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class StopSignals:
+    """While entered, SIGINT (Ctrl-C) and SIGTERM set an event instead of their usual action;
+    `wait()` blocks until one came. The handlers are our own, so either signal stops the wait
+    even in a process started in the background by a shell (which ignores SIGINT for its
+    background jobs) or by a parent that ignores it; the previous handlers come back on exit.
+    Enter before announcing anything a parent may answer with a signal, so none comes too early.
+    Outside the main thread (no handlers possible) wait() blocks until KeyboardInterrupt."""
+
+    def __init__(self) -> None:
+        self._stop = threading.Event()
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> Self:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {s: signal.signal(s, self._on_signal) for s in _STOP_SIGNALS}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous = {}
+
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        self._stop.set()
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Block until a stop signal (True) or timeout_s (False; None: no timeout)."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            left_s = 0.5 if deadline is None else min(0.5, deadline - time.monotonic())
+            if left_s <= 0.0:
+                return self._stop.is_set()
+            if self._stop.wait(left_s):
+                return True
 
 
 def serve_until_interrupted(
-    emulators: Sequence[Servable], out: TextIO, *, wait: Callable[[], None] = _sleep_forever
+    emulators: Sequence[Servable], out: TextIO, *, wait: Callable[[], None] | None = None
 ) -> int:
     """Start each emulator and print its path to `out` (one line each, flushed, so a parent
-    process can read it), then serve until Ctrl-C; stop every started emulator (newest first)
-    however it ends. Returns 0, the exit code of an interrupted emulator.
+    process can read it), then serve until Ctrl-C or SIGTERM (`StopSignals`, entered before the
+    first start); stop every started emulator (newest first) however it ends. Returns 0, the
+    exit code of an interrupted emulator.
 
-    wait: what blocks until Ctrl-C (a test seam: a test passes one that raises
+    wait: what blocks until then instead (a test seam: a test passes one that raises
     KeyboardInterrupt)."""
     started: list[Servable] = []
-    try:
-        for emulator in emulators:
-            path = emulator.start()
-            started.append(emulator)
-            print(path, file=out, flush=True)
-        wait()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        for emulator in reversed(started):
-            emulator.stop()
+    with StopSignals() as signals:
+        try:
+            for emulator in emulators:
+                path = emulator.start()
+                started.append(emulator)
+                print(path, file=out, flush=True)
+            if wait is None:
+                signals.wait()
+            else:
+                wait()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            for emulator in reversed(started):
+                emulator.stop()
     return 0
 
 

@@ -22,11 +22,8 @@ loop listening to it.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 from dataclasses import replace
-from types import FrameType
 
 from app.config import Config, load_config
 from app.console.app import LOCALHOST, ConsoleApp, ConsoleOptions
@@ -34,6 +31,7 @@ from app.console.security import check_bind, check_token
 from app.devices import DeviceRole, DeviceSelection
 from app.errors import UserError
 from core.params import ParamError
+from hardware.emulation import StopSignals
 from hardware.lsl.streams import quiet_liblsl_log
 
 
@@ -218,20 +216,12 @@ def run(args: argparse.Namespace) -> int:
     """Serve until Ctrl-C (SIGINT) or SIGTERM; then the robot is commanded to zero (ROS 2: zero
     on /cmd_vel before the participant leaves) and the devices are closed."""
     app = console_app(args)
-    stop = threading.Event()
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        app.start()
-        print(f"semg console: serving {app.url} (Ctrl-C to stop)", flush=True)
-        while not stop.wait(0.5):
-            pass
-        print("semg console: stopping the robot", flush=True)
-    finally:
-        app.stop()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    with StopSignals() as signals:
+        try:
+            app.start()
+            print(f"semg console: serving {app.url} (Ctrl-C to stop)", flush=True)
+            signals.wait()
+            print("semg console: stopping the robot", flush=True)
+        finally:
+            app.stop()
     return 0

@@ -122,6 +122,7 @@ def emulators() -> Iterator[dict[str, str]]:
             e.stop()
 
 
+@pytest.mark.realtime
 def test_devices_probe_asks_each_emulated_device(
     emulators: dict[str, str],
     monkeypatch: pytest.MonkeyPatch,
@@ -147,6 +148,7 @@ def test_devices_probe_asks_each_emulated_device(
     assert "identity" not in rows["/dev/ttyS0"]  # unknown ports are never probed
 
 
+@pytest.mark.realtime
 def test_devices_probe_reports_a_silent_port_and_goes_on(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -164,6 +166,7 @@ def test_devices_probe_reports_a_silent_port_and_goes_on(
         os.close(slave)
 
 
+@pytest.mark.realtime
 def test_emulate_all_prints_four_ptys_and_exits_0_on_sigint() -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "app", "emulate", "all", "--scenario", "l_shape"],
@@ -189,6 +192,33 @@ def test_emulate_all_prints_four_ptys_and_exits_0_on_sigint() -> None:
         assert "Traceback" not in err
         for path in paths.values():
             assert not os.path.exists(path)  # the ptys are closed
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_an_emulator_started_with_sigint_ignored_still_stops_on_it(signum: int) -> None:
+    """A shell's background job inherits an ignored SIGINT: the emulator installs its own
+    handlers, so `kill -INT` (and SIGTERM) still stop it cleanly."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app", "emulate", "rplidar"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    try:
+        assert proc.stdout is not None
+        path = proc.stdout.readline().strip()
+        assert os.path.exists(path)
+        proc.send_signal(signum)
+        _out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0, err
+        assert not os.path.exists(path)
     finally:
         if proc.poll() is None:
             proc.kill()

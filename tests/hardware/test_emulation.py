@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import os
+import signal
 import threading
 import time
 from pathlib import Path
@@ -14,9 +15,16 @@ import numpy as np
 import pytest
 import serial
 
-from hardware.emulation import LoopingSamples, PtyEmulator, PtyEndpoint, serve_until_interrupted
+from hardware.emulation import (
+    LoopingSamples,
+    PtyEmulator,
+    PtyEndpoint,
+    StopSignals,
+    serve_until_interrupted,
+)
 
 
+@pytest.mark.realtime
 def test_endpoint_carries_bytes_both_ways() -> None:
     endpoint = PtyEndpoint()
     path = endpoint.plug()
@@ -57,6 +65,7 @@ def test_symlink_follows_the_pty_across_replug_and_goes_with_unplug(tmp_path: Pa
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no temporary link left behind
 
 
+@pytest.mark.realtime
 def test_a_full_buffer_takes_part_then_nothing_and_never_blocks() -> None:
     endpoint = PtyEndpoint()
     endpoint.plug()
@@ -103,6 +112,7 @@ class UpperEcho(PtyEmulator):
             self.polled_unplugged.set()
 
 
+@pytest.mark.realtime
 def test_emulator_serves_a_driver_through_pyserial_and_survives_replug() -> None:
     with UpperEcho() as emu:
         path = emu.path
@@ -141,6 +151,7 @@ def _interrupt() -> None:
     raise KeyboardInterrupt
 
 
+@pytest.mark.realtime
 def test_serve_prints_each_path_then_stops_newest_first_on_ctrl_c() -> None:
     log: list[str] = []
     out = io.StringIO()
@@ -150,6 +161,7 @@ def test_serve_prints_each_path_then_stops_newest_first_on_ctrl_c() -> None:
     assert log == ["start 1", "start 2", "stop 2", "stop 1"]
 
 
+@pytest.mark.realtime
 def test_serve_stops_what_started_when_a_start_fails() -> None:
     log: list[str] = []
     out = io.StringIO()
@@ -171,3 +183,13 @@ def test_looping_samples_hand_out_rows_in_order_and_wrap() -> None:
         np.testing.assert_array_equal(block, rows[idx])
     with pytest.raises(ValueError, match=r"expected shape \(n >= 1, C\), got \(0, 2\)"):
         LoopingSamples(np.zeros((0, 2)))
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_stop_signals_end_the_wait_and_restore_the_handlers(signum: int) -> None:
+    before = signal.getsignal(signum)
+    with StopSignals() as signals:
+        assert signals.wait(timeout_s=0.01) is False  # nothing came
+        os.kill(os.getpid(), signum)  # delivered to the main thread before kill returns
+        assert signals.wait(timeout_s=30.0) is True
+    assert signal.getsignal(signum) == before
