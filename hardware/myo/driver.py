@@ -61,9 +61,6 @@ _STAMP_CREEP_S = 0.02 * NOTIFICATION_PERIOD_S
 
 
 _ATTRIBUTE_VALUE = Event.ATTCLIENT_ATTRIBUTE_VALUE.value
-ReconnectBackoff = Backoff
-"""`hardware.device.Backoff` under its old name, for tests/hardware/test_myo.py only (the product
-code imports `hardware.device.Backoff`); goes once that test imports it from there."""
 
 
 def _disconnection_of(connection: int) -> Callable[[Packet], bool]:

@@ -5,10 +5,14 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from app.config import Config
 from app.console.app import ConsoleApp, ConsoleOptions
 from app.console.ws_client import HeadlessClient
 from tests.net import free_port
+
+pytestmark = pytest.mark.realtime
 
 
 def test_clients_connecting_together_are_all_built() -> None:

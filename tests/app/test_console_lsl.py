@@ -36,6 +36,8 @@ from core.types import Gesture, GestureOrigin
 from tests.net import free_port, require_private_network
 from tests.shared_data import DATA_DIR
 
+pytestmark = pytest.mark.realtime
+
 ROOT = Path(__file__).resolve().parents[2]
 DATA = DATA_DIR / "emg" / "one-subject-myo"
 STREAM_CSV = DATA / "stream.csv"

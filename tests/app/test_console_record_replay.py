@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -14,16 +13,15 @@ from app.console.app import ConsoleApp, ConsoleOptions
 from app.recording.reader import Recording
 from app.replay import replay_recording
 from tests.net import free_port
+from tests.waits import wait_until
 
 
-def _wait_ticks(app: ConsoleApp, n: int, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+def _wait_ticks(app: ConsoleApp, n: int) -> None:
+    def ticked() -> bool:
         snap = app.latest()
-        if snap is not None and snap.record.tick >= n:
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"fewer than {n} ticks in {timeout_s} s")
+        return snap is not None and snap.record.tick >= n
+
+    wait_until(ticked, timeout_s=60.0, what=f"{n} ticks")
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +47,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     return list(app.record_controls.recorder.finished)
 
 
+@pytest.mark.realtime
 def test_every_console_session_is_a_file_that_replays_exactly(recorded: list[Path]) -> None:
     assert len(recorded) == 2
     for path in recorded:
@@ -62,15 +61,15 @@ def test_every_console_session_is_a_file_that_replays_exactly(recorded: list[Pat
     assert first.records[-1].pose.x_m > first.records[0].pose.x_m + 0.01
 
 
+@pytest.mark.realtime
 def test_the_replay_console_plays_and_seeks(recorded: list[Path]) -> None:
     app = ConsoleApp(Config(), ConsoleOptions(port=free_port(), replay=str(recorded[0])))
     app.start()
     try:
         rec = Recording.open(recorded[0])
-        deadline = time.monotonic() + 10.0
-        while app.replay_runner.position_s < 0.5 and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert app.replay_runner.position_s >= 0.5  # playing on the wall clock
+        wait_until(  # playing on the wall clock
+            lambda: app.replay_runner.position_s >= 0.5, timeout_s=30.0, what="the replay playing"
+        )
         target = float(rec.times_s[len(rec.times_s) // 2])
         first = app.replay_runner
         app.seek(target)

@@ -15,16 +15,9 @@ from app.recording.writer import McapRecorder
 from app.replay import decision_differences
 from app.run import scenario_config, simulate
 from app.scenario import load_scenario
+from tests.fakes import ManualClock
 
 PERIOD_S = 0.05
-
-
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 1000.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 @pytest.fixture(scope="module")
@@ -38,34 +31,34 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Recording:
 
 
 def test_playing_follows_the_wall_clock_times_speed(recording: Recording) -> None:
-    clock = FakeClock()
+    clock = ManualClock(1000.0)
     runner = ReplayRunner(recording, clock=clock)
     assert runner.position_s == 0.0 and runner.latest() is not None  # tick 0 shown at once
     runner.step(clock())  # anchors the replay clock
-    clock.t += 1.0
+    clock.t_s += 1.0
     runner.step(clock())
     # t = 0, 0.05, ..., 1.0: 21 ticks played
     assert runner.state().tick_index == 20 and runner.position_s == pytest.approx(1.0)
     runner.set_speed(4.0)
     runner.step(clock())  # applies the speed, re-anchors at 1.0 s
-    clock.t += 0.5
+    clock.t_s += 0.5
     runner.step(clock())
     assert runner.position_s == pytest.approx(3.0)  # 1.0 + 0.5 s x 4
     runner.pause()
     runner.step(clock())
-    clock.t += 2.0
+    clock.t_s += 2.0
     runner.step(clock())
     assert runner.position_s == pytest.approx(3.0) and not runner.state().playing
     runner.stop()
 
 
 def test_every_played_tick_makes_the_recorded_decision(recording: Recording) -> None:
-    clock = FakeClock()
+    clock = ManualClock(1000.0)
     runner = ReplayRunner(recording, clock=clock, speed=16.0)
     runner.step(clock())
     seen = 0
     while runner.state().playing:
-        clock.t += 0.05
+        clock.t_s += 0.05
         runner.step(clock())
         snap = runner.latest()
         assert snap is not None
@@ -81,7 +74,7 @@ def test_every_played_tick_makes_the_recorded_decision(recording: Recording) -> 
 
 def test_a_seek_replays_silently_to_the_target(recording: Recording) -> None:
     target = clamp_seek(recording, 7.3)
-    runner = ReplayRunner(recording, start_s=target, playing=False, clock=FakeClock())
+    runner = ReplayRunner(recording, start_s=target, playing=False, clock=ManualClock(1000.0))
     k = recording.index_at(7.3 + 1e-9)  # tick times are k x 0.05 in floating point
     assert runner.state().tick_index == k and runner.position_s == pytest.approx(7.3)
     snap = runner.latest()
@@ -96,11 +89,11 @@ def test_a_seek_replays_silently_to_the_target(recording: Recording) -> None:
 
 
 def test_operator_actions_are_refused_in_a_replay(recording: Recording) -> None:
-    clock = FakeClock()
+    clock = ManualClock(1000.0)
     runner = ReplayRunner(recording, clock=clock)
     runner.post(EStopAction(client="page"))
     runner.step(clock())
-    clock.t += 0.5
+    clock.t_s += 0.5
     runner.step(clock())
     snap = runner.latest()
     assert snap is not None and not snap.record.estopped
@@ -110,7 +103,7 @@ def test_operator_actions_are_refused_in_a_replay(recording: Recording) -> None:
 
 
 def test_obstacle_outlines_come_from_the_recorded_scenario(recording: Recording) -> None:
-    runner = ReplayRunner(recording, clock=FakeClock())
+    runner = ReplayRunner(recording, clock=ManualClock(1000.0))
     snap = runner.latest()
     assert snap is not None
     expected = recording.obstacles_at(0.0)

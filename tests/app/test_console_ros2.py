@@ -40,8 +40,11 @@ from core.safety import StopReason
 from core.types import Twist2D
 from hardware.ros2 import codec, msgs, names
 from hardware.ros2.participant import Ros2Participant
-from tests.hardware.ros2_support import Spy, fresh_domain, spy, wait_until
+from tests.hardware.ros2_support import Spy, fresh_domain, spy
 from tests.net import free_port, require_private_network
+from tests.waits import wait_until
+
+pytestmark = pytest.mark.realtime
 
 ROOT = Path(__file__).resolve().parents[2]
 CLIENT = 1
@@ -163,7 +166,7 @@ def test_console_drives_the_l_over_dds_and_shows_its_state_on_the_domain(
         assert max(r.v_linear_mps for r in ticks.records.values()) > 0.14  # effort 1 -> v_max
 
         # The state on the domain, published by the page thread (not the loop's).
-        wait_until(lambda: len(costmaps.messages()) >= 2, 5.0, "/semg/costmap")
+        wait_until(lambda: len(costmaps.messages()) >= 2, timeout_s=20.0, what="/semg/costmap")
         grid = costmaps.messages()[-1]
         snap = app.latest()
         assert snap is not None and snap.costmap is not None
@@ -177,7 +180,11 @@ def test_console_drives_the_l_over_dds_and_shows_its_state_on_the_domain(
         details = health_details(app.backend.devices)
         assert set(details) == {"ros2:/scan", "ros2:/cmd_vel,/odom"}
         assert all(" used" in d and "refused" not in d for d in details.values()), details
-        wait_until(lambda: "semg: ros2:/scan" in _semg_status(diagnostics), 5.0, "diagnostics")
+        wait_until(
+            lambda: "semg: ros2:/scan" in _semg_status(diagnostics),
+            timeout_s=20.0,
+            what="diagnostics",
+        )
         status = _semg_status(diagnostics)
         scan_status = status["semg: ros2:/scan"]
         assert scan_status.startswith("ok: ") and " used" in scan_status
@@ -209,7 +216,9 @@ def test_console_drives_the_l_over_dds_and_shows_its_state_on_the_domain(
         app.stop()  # what Ctrl-C does
         stopped = True
         # the last command the robot hears is zero, and it was sent after the loop stopped
-        wait_until(lambda: len(cmd_spy.items()) > n_before_stop, 2.0, "the closing zero")
+        wait_until(
+            lambda: len(cmd_spy.items()) > n_before_stop, timeout_s=10.0, what="the closing zero"
+        )
         assert codec.twist_from_msg(cmd_spy.messages()[-1]) == Twist2D.zero()
     finally:
         if not stopped:

@@ -25,6 +25,7 @@ from core.emg import StiffnessParams
 from core.ntbug import NTBugParams, Pattern
 from core.safety import StopReason
 from core.types import Pose2D, Twist2D
+from tests.fakes import ManualClock
 
 # ---- next_deadline ---------------------------------------------------------------------------
 
@@ -60,17 +61,6 @@ def test_next_deadline_invariants(deadline: float, work: float, period: float) -
 
 
 # ---- a fake loop -------------------------------------------------------------------------
-
-
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-    def sleep(self, dt: float) -> None:
-        self.t += dt
 
 
 @dataclass
@@ -124,7 +114,7 @@ class FakeRecord:
 class FakeLoop:
     def __init__(
         self,
-        clock: FakeClock,
+        clock: ManualClock,
         *,
         work_s: Callable[[int], float] = lambda k: 0.0,
         fail: Callable[[int], bool] = lambda k: False,
@@ -155,7 +145,7 @@ class FakeLoop:
         k = self.calls
         self.calls += 1
         self.ticks_at.append(now_s)
-        self.clock.t += self.work_s(k)
+        self.clock.t_s += self.work_s(k)
         if self.calls >= self.stop_after and self.runner is not None:
             self.runner.request_stop()
         if self.fail(k):
@@ -169,7 +159,7 @@ class FakeLoop:
         self.base.write_twist(Twist2D.zero(), now_s)
 
 
-def _runner(loop: FakeLoop, clock: FakeClock, **params: Any) -> LoopRunner:
+def _runner(loop: FakeLoop, clock: ManualClock, **params: Any) -> LoopRunner:
     runner = LoopRunner(
         loop,  # type: ignore[arg-type]
         params=RunnerParams(period_s=0.05, **params),
@@ -181,7 +171,7 @@ def _runner(loop: FakeLoop, clock: FakeClock, **params: Any) -> LoopRunner:
 
 
 def test_ticks_on_the_grid_and_skips_missed_deadlines() -> None:
-    clock = FakeClock()
+    clock = ManualClock()
     work = {1: 0.12}  # tick 1 runs from 0.05 to 0.17: deadlines 0.10 and 0.15 pass
     loop = FakeLoop(clock, work_s=lambda k: work.get(k, 0.01))
     loop.stop_after = 5
@@ -197,7 +187,7 @@ def test_ticks_on_the_grid_and_skips_missed_deadlines() -> None:
 
 
 def test_failures_never_escape_command_zero_and_latch_estop() -> None:
-    clock = FakeClock()
+    clock = ManualClock()
     loop = FakeLoop(clock, fail=lambda k: 2 <= k < 6, work_s=lambda k: 0.001)
     loop.stop_after = 8
     runner = _runner(loop, clock, max_consecutive_failures=3)
@@ -215,7 +205,7 @@ def test_failures_never_escape_command_zero_and_latch_estop() -> None:
 
 
 def test_history_is_a_bounded_ring_oldest_first() -> None:
-    clock = FakeClock()
+    clock = ManualClock()
     loop = FakeLoop(clock)
     runner = _runner(loop, clock, history_s=0.2)  # ceil(0.2 / 0.05) + 1 = 5 rows
     for k in range(8):
@@ -234,7 +224,7 @@ def test_history_is_a_bounded_ring_oldest_first() -> None:
 
 
 def test_costmap_snapshot_every_n_ticks_and_events() -> None:
-    clock = FakeClock()
+    clock = ManualClock()
     loop = FakeLoop(clock)
     runner = _runner(loop, clock, costmap_every_ticks=4)
     seqs = []
@@ -251,7 +241,7 @@ def test_costmap_snapshot_every_n_ticks_and_events() -> None:
 
 
 def test_every_pattern_change_is_logged_with_its_tick_time() -> None:
-    clock = FakeClock()
+    clock = ManualClock()
     seq = [0, 0, 1, 1, 2, 3, 0, 0]  # pattern 3 lasts one tick
     loop = FakeLoop(clock, pattern=lambda k: Pattern(seq[k]))
     runner = _runner(loop, clock)
@@ -267,7 +257,7 @@ def test_every_pattern_change_is_logged_with_its_tick_time() -> None:
 
 
 def test_call_in_loop_runs_before_the_tick_with_loop_time() -> None:
-    clock = FakeClock()
+    clock = ManualClock()
     loop = FakeLoop(clock)
     runner = _runner(loop, clock)
     runner.step(100.0)
@@ -281,11 +271,11 @@ def test_call_in_loop_runs_before_the_tick_with_loop_time() -> None:
 
 
 def test_stop_commands_zero_speed() -> None:
-    clock = FakeClock()
+    clock = ManualClock()
     loop = FakeLoop(clock)
     runner = _runner(loop, clock)
     runner.step(100.0)
-    clock.t = 101.5
+    clock.t_s = 101.5
     runner.stop()
     assert loop.stopped_at == pytest.approx(1.5)
     assert loop.base.writes[-1] == (Twist2D.zero(), pytest.approx(1.5))

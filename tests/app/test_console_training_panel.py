@@ -18,7 +18,10 @@ from app.console.training import TrainingPanel, find_classifier
 from app.loop import GestureSourceMode
 from core.command import Command
 from core.types import Gesture, GestureOrigin
-from tests.app.browser.conftest import free_port, wait_until
+from tests.app.browser.conftest import free_port
+from tests.waits import wait_until
+
+pytestmark = pytest.mark.realtime
 
 HOLDER, VIEWER = 7, 8
 

@@ -164,6 +164,7 @@ def test_late_clock_reads_zero_until_bound_then_the_bound_clock() -> None:
     assert clock() == 13.0
 
 
+@pytest.mark.realtime
 def test_open_failure_is_one_line_and_closes_what_was_opened(silent_pty: str) -> None:
     emulator = RplidarEmulator(n_points=360)
     path = emulator.start()
@@ -230,6 +231,7 @@ def test_console_device_flags_refuse_with_one_line(
     assert err == expected + "\n"
 
 
+@pytest.mark.realtime
 def test_console_refuses_a_silent_port_naming_the_device(
     silent_pty: str, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import time
 from pathlib import Path
 
 import pytest
@@ -51,6 +50,7 @@ from hardware.ros2.devices import Ros2Params
 from hardware.ros2.driver import CmdVelType, Ros2Base, Ros2ScanSource
 from hardware.ros2.participant import EndpointInfo, GraphSnapshot, ParticipantInfo
 from tests.net import free_port
+from tests.waits import wait_until
 
 
 def _refusal(fn: object, *args: object, **kwargs: object) -> str:
@@ -279,14 +279,7 @@ def test_ros2_flags_override_the_config(tmp_path: Path) -> None:
 # ---- the Cyton through the console, on its pty emulator ----------------------------------------
 
 
-def _wait_for(pred: object, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():  # type: ignore[operator]
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
-
-
+@pytest.mark.realtime
 def test_cyton_in_volts_is_refused_by_a_counts_calibration_and_its_port_closed() -> None:
     emulator = CytonEmulator()
     path = emulator.start()
@@ -295,13 +288,14 @@ def test_cyton_in_volts_is_refused_by_a_counts_calibration_and_its_port_closed()
         msg = _refusal(app.start)
         assert msg.startswith(f"--emg cyton:{path}: ") and "V" in msg and "counts" in msg, msg
         # the driver had started the board (b) and was closed on the refusal (s)
-        _wait_for(lambda: not emulator.streaming, 3.0, "the board stopped")
+        wait_until(lambda: not emulator.streaming, timeout_s=20.0, what="the board stopped")
         assert CytonCommand.START.value in emulator.commands
         assert emulator.commands[-1] == CytonCommand.STOP.value
     finally:
         emulator.stop()
 
 
+@pytest.mark.realtime
 def test_cyton_drives_the_stiffness_in_volts_and_calibrates_in_volts(tmp_path: Path) -> None:
     config = tmp_path / "cyton.toml"
     config.write_text('[stiffness]\nunits = "V"\nzeta_min = 0.0\nzeta_max = 1.0\n')
@@ -313,16 +307,20 @@ def test_cyton_drives_the_stiffness_in_volts_and_calibrates_in_volts(tmp_path: P
         app.start()
         app.access.admit(1, path="/", remote_host="127.0.0.1")
         app.lease.connect(1)
-        _wait_for(lambda: (s := app.latest()) is not None and s.record.tick > 80, 20.0, "80 ticks")
+        wait_until(
+            lambda: (s := app.latest()) is not None and s.record.tick > 80,
+            timeout_s=30.0,
+            what="80 ticks",
+        )
         snap = app.latest()
         assert snap is not None
         emg = snap.record.health[0]
         assert emg.name == f"cyton:{path}" and not emg.stale
         assert app.actions.calibrate(CalibrationKind.REST, 1, window_s=2.0).ok
-        _wait_for(
+        wait_until(
             lambda: any("calibrate rest" in e.text for e in app.backend.runner.events_since(0)),
-            3.0,
-            "the calibration",
+            timeout_s=20.0,
+            what="the calibration",
         )
         detail = health_details(app.backend.devices)[f"cyton:{path}"]
     finally:

@@ -634,6 +634,7 @@ class SlowBase(JumpyBase):
         return super().read_odometry(now_s)
 
 
+@pytest.mark.realtime
 def test_overrun_is_counted_and_safety_still_runs() -> None:
     h = Harness()
     slow = SlowBase(h.rig.base)

@@ -20,7 +20,8 @@ from app.scenario import load_scenario
 from app.simrig import SimRig, build_sim_rig
 from core.command import Command, GestureSourceMode
 from core.safety import StopReason
-from core.types import Gesture, GestureEvent, GestureOrigin
+from core.types import Gesture, GestureOrigin
+from tests.fakes import OneGesture
 
 PERIOD_S = 0.05
 
@@ -127,26 +128,6 @@ def test_calibration_sets_zeta_min_from_recent_rest() -> None:
     assert any("calibrate rest" in e for e in rec.events)
 
 
-class OneGesture:
-    """A polled gesture source that reports one gesture from `origin` at at_s."""
-
-    def __init__(self, gesture: Gesture, origin: GestureOrigin, at_s: float) -> None:
-        self.name = "one-gesture"
-        self.pending = [GestureEvent(at_s, gesture, origin)]
-
-    def open(self) -> None: ...
-
-    def close(self) -> None: ...
-
-    def last_sample_s(self) -> float | None:
-        return None
-
-    def read_gestures(self, now_s: float) -> list[GestureEvent]:
-        due = [e for e in self.pending if e.stamp_s <= now_s]
-        self.pending = [e for e in self.pending if e.stamp_s > now_s]
-        return due
-
-
 @pytest.mark.parametrize(
     ("mode", "origin", "obeyed"),
     [
@@ -166,7 +147,7 @@ def test_the_loop_starts_in_the_configured_gesture_source_mode(
     config = load_config(path)
     rig = build_sim_rig(load_scenario("open"), seed=0, config=config, autoplay=False)
     rig.set_effort(0.5)
-    source = OneGesture(Gesture.FIST, origin, at_s=0.5)
+    source = OneGesture(Gesture.FIST, origin=origin, at_s=0.5)
     loop = ControlLoop(config, emg=rig.emg, gestures=[source], scans=rig.scans, base=rig.base)
     assert loop.gesture_mode is GestureSourceMode(mode)
     rec = None

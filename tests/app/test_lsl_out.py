@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pylsl
+import pytest
 
 from app.config import Config
 from app.loop import (
@@ -82,6 +83,7 @@ def test_marker_tracker_names_every_decision_once() -> None:
     ]
 
 
+@pytest.mark.realtime
 def test_streams_carry_every_tick_and_marker() -> None:
     require_private_network()
     records = _run_session()

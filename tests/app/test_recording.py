@@ -258,8 +258,12 @@ def test_params_validate_naming_the_field() -> None:
 
 # ---- never lost, never unreadable -----------------------------------------------------------
 
+# Ctrl-C raises KeyboardInterrupt in the writer even when the test runner was started in the
+# background by a shell, whose children inherit an ignored SIGINT.
 _KILL_SCRIPT = """
+import signal
 import sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from app.config import Config
 from app.recording.writer import McapRecorder, RecorderParams
 from tests.app.test_recording_support import synthetic_record
@@ -295,6 +299,7 @@ def _wait_for_tick(proc: subprocess.Popen[str], tick: int) -> int:
     raise AssertionError(f"writer exited with {proc.wait()} before tick {tick}")
 
 
+@pytest.mark.realtime
 def test_sigkill_mid_write_reads_up_to_the_last_complete_chunk(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
     proc = _start_writer(path)
@@ -312,6 +317,7 @@ def test_sigkill_mid_write_reads_up_to_the_last_complete_chunk(tmp_path: Path) -
         assert record_differences(synthetic_record(k), back) == [], k
 
 
+@pytest.mark.realtime
 def test_ctrl_c_closes_the_file_with_its_footer(tmp_path: Path) -> None:
     path = tmp_path / "interrupted.mcap"
     proc = _start_writer(path)

@@ -35,6 +35,7 @@ def test_bad_ros_domain_id_in_the_environment(
     assert "ROS_DOMAIN_ID='seven': expected an integer 0 .. 232" in capsys.readouterr().err
 
 
+@pytest.mark.realtime
 def test_the_twin_is_the_scenario() -> None:
     scenario = load_scenario("static_dynamic")
     participant = Ros2Participant(domain_id=3, namespace="robot1")

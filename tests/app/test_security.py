@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -24,6 +23,7 @@ from app.console.security import (
 )
 from app.console.ws_client import camera_hello
 from app.errors import UserError
+from tests.waits import wait_until
 
 TOKEN = "s3cret-token"
 
@@ -71,6 +71,7 @@ def test_view_only_client_never_gets_the_lease() -> None:
     assert lease.connect(2).outcome is LeaseOutcome.GRANTED and lease.can_control(2)
 
 
+@pytest.mark.realtime
 def test_lease_race_two_clients_take_control_at_once_one_wins() -> None:
     for _ in range(200):
         lease = ControlLease()
@@ -142,15 +143,7 @@ class _connect:
         self.reader.join(5.0)
 
 
-def _wait(cond: object, timeout_s: float = 10.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():  # type: ignore[operator]
-            return True
-        time.sleep(0.02)
-    return False
-
-
+@pytest.mark.realtime
 def test_console_with_token_only_lets_the_token_holder_drive() -> None:
     app = ConsoleApp(Config(), ConsoleOptions(port=0, token=TOKEN))
     app.start()
@@ -158,19 +151,31 @@ def test_console_with_token_only_lets_the_token_holder_drive() -> None:
         port = app.server.get_port()  # type: ignore[union-attr]
         assert app.url.endswith(f"?token={TOKEN}")
         with _connect(port, None), _connect(port, "wrong-token-x"):
-            assert _wait(lambda: len(app.lease.connected) == 2)
+            wait_until(
+                lambda: len(app.lease.connected) == 2,
+                timeout_s=30.0,
+                what="len(app.lease.connected) == 2",
+            )
             assert app.lease.holder is None  # nobody without the token got control
             for cid in app.lease.connected:
                 assert app.lease.request(cid, now_s=0.0).outcome is LeaseOutcome.DENIED
             with _connect(port, TOKEN):
-                assert _wait(lambda: app.lease.holder is not None)
+                wait_until(
+                    lambda: app.lease.holder is not None,
+                    timeout_s=30.0,
+                    what="app.lease.holder is not None",
+                )
                 holder = app.lease.holder
                 assert holder is not None and app.access.may_control(holder)
         # ten clients connecting and disconnecting in a loop leave no stale client behind
         for _ in range(10):
             with _connect(port, TOKEN):
                 pass
-        assert _wait(lambda: len(app.lease.connected) == 0)
+        wait_until(
+            lambda: len(app.lease.connected) == 0,
+            timeout_s=30.0,
+            what="len(app.lease.connected) == 0",
+        )
         assert app.lease.holder is None
         snap = app.latest()
         assert snap is not None and app.runner.stats().failures == 0
@@ -178,6 +183,7 @@ def test_console_with_token_only_lets_the_token_holder_drive() -> None:
         app.stop()
 
 
+@pytest.mark.realtime
 def test_scenario_from_the_page_must_be_a_builtin_name() -> None:
     app = ConsoleApp(Config(), ConsoleOptions(port=0))
     app.start()

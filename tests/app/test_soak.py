@@ -10,6 +10,8 @@ from app.cli import main
 from app.config import Config
 from app.soak import SoakParams, run_soak
 
+pytestmark = pytest.mark.realtime
+
 
 def test_short_soak_has_no_collision_no_exception_and_bounded_memory() -> None:
     r = run_soak(Config(), SoakParams(minutes_sim=1.5, clients=2, warmup_s=10.0))

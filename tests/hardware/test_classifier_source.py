@@ -37,6 +37,7 @@ from core.gestures import FeatureParams, LdaModel, features, windows
 from core.types import EmgChunk, Gesture, GestureEvent, GestureOrigin
 from hardware.classifier_source import COMMAND_GESTURE, ClassifierGestureSource
 from hardware.sim.emg import MEASURED_MAV_BY_GESTURE, EmgGenerator, SimEmgSource, typical_effort
+from tests.fakes import OneGesture
 from tests.shared_data import DATA_DIR
 
 DATA = DATA_DIR / "emg" / "one-subject-myo"
@@ -341,35 +342,13 @@ def test_set_gesture_source_round_trips_through_the_recording_codec() -> None:
         assert decode_action(encode_action(action)) == action
 
 
-class FakeArmband:
-    """An armband-pose source: one ARMBAND pose at a given time."""
-
-    name = "fake-armband"
-
-    def __init__(self, gesture: Gesture, at_s: float) -> None:
-        self.gesture, self.at_s, self.done = gesture, at_s, False
-
-    def open(self) -> None: ...
-
-    def close(self) -> None: ...
-
-    def last_sample_s(self) -> float | None:
-        return None
-
-    def read_gestures(self, now_s: float) -> list[GestureEvent]:
-        if self.done or now_s < self.at_s:
-            return []
-        self.done = True
-        return [GestureEvent(now_s, self.gesture, GestureOrigin.ARMBAND)]
-
-
 def _rig_loop(model: LdaModel, mode: GestureSourceMode | None, **kw: object):  # type: ignore[no-untyped-def]
     cfg = Config()
     rig = build_sim_rig(load_scenario("open"), seed=0, config=cfg, autoplay=False)
     rig.set_effort(0.5)
     assert rig.classifier is not None
     rig.classifier.set_model(model, **kw)  # type: ignore[arg-type]
-    armband = FakeArmband(Gesture.WAVE_IN, at_s=0.5)
+    armband = OneGesture(Gesture.WAVE_IN, at_s=0.5)
     rig.extra_gesture_sources.append(armband)
     loop = ControlLoop(cfg, **rig.loop_sources())
     if mode is not None:

@@ -30,6 +30,7 @@ from hardware.cyton.emulator import (
 from hardware.device import Backoff
 from hardware.ptyutil import open_pty_pair
 from tests.shared_data import DATA_DIR
+from tests.waits import wait_until
 
 STREAM_CSV = DATA_DIR / "emg" / "one-subject-myo" / "stream.csv"
 
@@ -140,15 +141,6 @@ def test_decoder_throughput_printed() -> None:
 # ---------------------------------------------------------------- driver through a pty
 
 
-def _wait(pred: object, timeout_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():  # type: ignore[operator]
-            return True
-        time.sleep(0.01)
-    return False
-
-
 def _collect(driver: CytonDriver, n: int, timeout_s: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
     stamps, volts = [], []
     got = 0
@@ -163,6 +155,7 @@ def _collect(driver: CytonDriver, n: int, timeout_s: float = 5.0) -> tuple[np.nd
     return np.concatenate(stamps), np.concatenate(volts)
 
 
+@pytest.mark.realtime
 @pytest.mark.skipif(not STREAM_CSV.is_file(), reason=f"real EMG data absent: {STREAM_CSV}")
 def test_driver_reads_the_emulated_board_in_volts_in_order() -> None:
     counts = np.loadtxt(STREAM_CSV, delimiter=",", dtype=np.int64, ndmin=2)[:1000]
@@ -172,7 +165,7 @@ def test_driver_reads_the_emulated_board_in_volts_in_order() -> None:
     driver = CytonDriver(path)
     try:
         driver.open()
-        assert _wait(lambda: len(emu.commands) >= 3)
+        wait_until(lambda: len(emu.commands) >= 3, timeout_s=20.0, what="len(emu.commands) >= 3")
         assert emu.commands[:3] == [b"s", b"v", b"b"]
         assert "ADS1299" in driver.stats.banner
         info = driver.stream_info()
@@ -189,10 +182,12 @@ def test_driver_reads_the_emulated_board_in_volts_in_order() -> None:
         assert st.decoder.lost_packets == 0 and st.decoder.garbage_bytes == 0
     finally:
         driver.close()
+        # the emulator reads the stop command from the pty on its own thread
+        wait_until(lambda: emu.commands[-1:] == [b"s"], timeout_s=20.0, what="the stop command")
         emu.stop()
-    assert emu.commands[-1] == b"s"
 
 
+@pytest.mark.realtime
 def test_lost_packets_show_as_a_gap_and_garbage_is_survived() -> None:
     emu = CytonEmulator(LoopingVolts(np.full((50, 8), 1e-4)))
     path = emu.start()
@@ -202,7 +197,11 @@ def test_lost_packets_show_as_a_gap_and_garbage_is_survived() -> None:
         _collect(driver, 100)
         emu.drop_packets(25)  # 0.1 s of radio loss
         emu.inject_garbage(b"\xa0\x00\x11\xc0garbage")
-        assert _wait(lambda: driver.stats.decoder.lost_packets == 25)
+        wait_until(
+            lambda: driver.stats.decoder.lost_packets == 25,
+            timeout_s=20.0,
+            what="driver.stats.decoder.lost_packets == 25",
+        )
         assert driver.stats.decoder.garbage_bytes > 0
         stamps, _ = _collect(driver, 50)
         _collect(driver, 10)
@@ -215,6 +214,7 @@ def test_lost_packets_show_as_a_gap_and_garbage_is_survived() -> None:
         emu.stop()
 
 
+@pytest.mark.realtime
 def test_silent_port_is_refused_in_one_line() -> None:
     pair = open_pty_pair()
     try:
@@ -229,6 +229,7 @@ def test_silent_port_is_refused_in_one_line() -> None:
         CytonDriver("/nonexistent/tty").open()
 
 
+@pytest.mark.realtime
 def test_unplug_goes_stale_and_replug_reconnects(tmp_path: object) -> None:
     link = str(tmp_path) + "/cyton"  # type: ignore[operator]
     emu = CytonEmulator(LoopingVolts(np.full((50, 8), 1e-4)), link_path=link)
@@ -238,14 +239,24 @@ def test_unplug_goes_stale_and_replug_reconnects(tmp_path: object) -> None:
         driver.open()
         _collect(driver, 50)
         emu.unplug()
-        assert _wait(lambda: not driver.stats.connected)
+        wait_until(
+            lambda: not driver.stats.connected, timeout_s=20.0, what="not driver.stats.connected"
+        )
         last = driver.last_sample_s()
         time.sleep(0.3)
         assert driver.last_sample_s() == last  # stale while unplugged
         emu.replug()
-        assert _wait(lambda: driver.stats.reconnects >= 1, timeout_s=8.0)
+        wait_until(
+            lambda: driver.stats.reconnects >= 1,
+            timeout_s=30.0,
+            what="driver.stats.reconnects >= 1",
+        )
         driver.read_emg(time.monotonic())
-        assert _wait(lambda: (driver.last_sample_s() or 0.0) > (last or 0.0))
+        wait_until(
+            lambda: (driver.last_sample_s() or 0.0) > (last or 0.0),
+            timeout_s=20.0,
+            what="(driver.last_sample_s() or 0.0) > (last or 0.0)",
+        )
         assert driver.stats.decoder.lost_packets == 0  # a restart is not a loss
     finally:
         driver.close()
@@ -259,6 +270,7 @@ def test_constructor_touches_nothing() -> None:
     assert isinstance(serial.SerialException("x"), Exception)
 
 
+@pytest.mark.realtime
 @pytest.mark.skipif(not STREAM_CSV.is_file(), reason=f"real EMG data absent: {STREAM_CSV}")
 def test_loop_refuses_volts_with_a_counts_calibration_and_calibrates_in_volts() -> None:
     """--emg cyton with the default config ([stiffness] calibrated in counts) is refused in one

@@ -13,14 +13,7 @@ from hardware.lsl.inlet import LslStats
 from hardware.myo.driver import MyoStats
 from hardware.roboclaw.driver import RoboClawStats
 from hardware.rplidar.driver import RplidarStats
-
-
-class ManualClock:
-    def __init__(self, t_s: float = 100.0) -> None:
-        self.t_s = t_s
-
-    def __call__(self) -> float:
-        return self.t_s
+from tests.fakes import ManualClock
 
 
 def test_backoff_is_initial_doubling_up_to_max() -> None:
@@ -113,6 +106,7 @@ class ThreadedDriver(Driver):
         self._stop.wait()
 
 
+@pytest.mark.realtime
 def test_driver_reader_thread_is_named_and_ends_on_close() -> None:
     driver = ThreadedDriver()
     driver.open()

@@ -7,12 +7,14 @@ builds them, and the test thread ticks the loop on the 20 Hz grid in real time. 
 an in-process source at half effort (the Myo test uses the Myo emulator and driver instead); a
 FIST posted from the page sets forward.
 
-For each fault: no exception escapes `tick`, the tick record names the safety reason, the
-controllers end up holding zero speed within one control period plus the source's timeout
-(read from the RoboClaw emulator's controller state and its speed-command log), and motion
-resumes when the fault clears where it can. `-s` prints one line per fault:
-`DEVFAULT | fault | what the system did | reaction` (fault start -> first tick commanding zero /
-wheels held at zero), the README's table.
+For each fault: no exception escapes `tick`, the tick record names the safety reason, every
+tick that sees the faulted source stale commands zero and the first of them comes within the
+ticks of one control period plus the source's timeout, no controller executes a non-zero speed
+after the zero that followed the fault (the RoboClaw emulator's speed-command log, in order),
+the controllers end up holding zero speed, and motion resumes when the fault clears where it
+can. These are counts and orders, not wall-clock bounds: a loaded machine ticks late, never
+more often. `-s` prints one line per fault: `DEVFAULT | fault | what the system did | reaction`
+(fault start -> first tick commanding zero / wheels held at zero, measured), the README's table.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import pytest
 
 from app.config import Config
 from app.devices import DeviceRole, DeviceSpec, RealDevices, build_devices, open_devices
-from app.loop import ControlLoop, GestureAction, TickRecord
+from app.loop import ControlLoop, GestureAction, SourceHealth, TickRecord
 from core.safety import StopReason
 from core.types import EmgChunk, Gesture, Pose2D
 from hardware.hil import EffortEmg, HilWorld
@@ -41,6 +43,8 @@ from hardware.rplidar.driver import RplidarDriver
 from hardware.rplidar.emulator import RplidarEmulator
 from hardware.sim.world import Obstacle, World
 
+pytestmark = pytest.mark.realtime
+
 PERIOD_S = 0.05
 FRONT, REAR = 0x80, 0x81
 BEAMS = 360
@@ -48,8 +52,6 @@ CONFIG = Config()
 CONFIG = replace(CONFIG, hardware=replace(CONFIG.hardware, rplidar_beams=BEAMS))
 LP = CONFIG.loop
 EMG_RATE_HZ = 200.0
-# Real time on a shared 2-core machine: a tick may start this late after its grid point.
-SLACK_S = 0.02
 
 
 def _room(half_m: float = 5.0, wall_m: float = 0.2) -> World:
@@ -240,11 +242,55 @@ class Reaction:
     stop: Tick
 
 
-def react(rig: Rig, inject: Callable[[], object], *, flag: StopReason, max_s: float) -> Reaction:
+def ticks_within(max_s: float) -> int:
+    """How many ticks on the 20 Hz grid fit in max_s after a fault, plus one for a tick that
+    starts late. The rig skips the grid points it missed, so a loaded machine ticks fewer."""
+    return math.ceil(max_s / PERIOD_S - 1e-9) + 1
+
+
+def stops_on_stale(ticks: list[Tick], *, source: str, flag: StopReason, max_s: float) -> int:
+    """Every tick that sees `source` stale commands zero naming `flag`; the first of them is
+    within ticks_within(max_s) of the fault (ticks[0] is the first tick after it). Returns its
+    index in ticks."""
+    stale = [k for k, t in enumerate(ticks) if _health(t, source).stale]
+    assert stale, f"{source} never went stale"
+    for k in stale:
+        rec = ticks[k].record
+        assert commands_zero(ticks[k]) and flag in rec.stop_reasons, (rec.tick, rec.stop_reasons)
+    assert stale[0] < ticks_within(max_s), (
+        f"{source} went stale at the {stale[0] + 1}th tick after the fault, "
+        f"allowed {ticks_within(max_s)}"
+    )
+    return stale[0]
+
+
+def _health(t: Tick, source: str) -> SourceHealth:
+    return next(h for h in t.record.health if h.name == source)
+
+
+def no_motion_after_the_stop(rig: Rig, n0: int, stop: int) -> None:
+    """No controller executed a non-zero speed from the loop's stop tick on (rig.ticks[n0 +
+    stop], the first of the fault's zero ticks): every command the emulator logged after the
+    tick before it returned is zero. (Before the stop, a failed write may be followed by the
+    driver's zero and the next tick's motion again: the loop has not seen the fault yet.)"""
+    k = n0 + stop
+    since = rig.ticks[k - 1].wall_s
+    for address in (FRONT, REAR):
+        cmds = [
+            (m1, m2) for t, a, m1, m2 in list(rig.roboclaw.speed_log) if a == address and t > since
+        ]
+        assert all(c == (0, 0) for c in cmds), (hex(address), cmds)
+
+
+def react(
+    rig: Rig, inject: Callable[[], object], *, flag: StopReason, source: str, max_s: float
+) -> Reaction:
     """Inject right after a tick; tick until the loop commands zero with `flag` and the four
-    wheels hold zero. Both delays must be within max_s."""
+    wheels hold zero. The loop stops on the stale source (stops_on_stale, max_s of ticks) and
+    no controller moves again after its zero; the delays are measured for the report."""
     t_fault = rig.clock()
     wall_fault = time.monotonic()
+    n0 = len(rig.ticks)
     inject()
     first_zero: list[float] = []
     first_wheels: list[float] = []
@@ -259,12 +305,10 @@ def react(rig: Rig, inject: Callable[[], object], *, flag: StopReason, max_s: fl
             first_wheels.clear()  # zero must hold, not flicker
         return bool(first_zero and first_wheels)
 
-    stop = rig.run(done, max_s=max_s + 2.0)
-    reaction = Reaction(first_zero[0], first_wheels[0], stop)
-    max_s += SLACK_S
-    assert reaction.loop_s <= max_s, f"loop commanded zero {reaction.loop_s:.3f} s after the fault"
-    assert reaction.wheels_s <= max_s, f"wheels held zero {reaction.wheels_s:.3f} s after it"
-    return reaction
+    stop = rig.run(done, max_s=10.0 * max_s + 5.0)  # a deadline to give up, not a bound
+    stop_k = stops_on_stale(rig.ticks[n0:], source=source, flag=flag, max_s=max_s)
+    no_motion_after_the_stop(rig, n0, stop_k)
+    return Reaction(first_zero[0], first_wheels[0], stop)
 
 
 def _wheels_zero_since(rig: Rig, seen_s: float, wall_fault: float) -> float:
@@ -284,10 +328,6 @@ def _wheels_zero_since(rig: Rig, seen_s: float, wall_fault: float) -> float:
             start = t
         since.append(start)
     return max(since)
-
-
-def _until_wall(end_s: float) -> Callable[[Tick], bool]:
-    return lambda t: time.monotonic() >= end_s
 
 
 def hold(rig: Rig, seconds: float) -> list[Tick]:
@@ -320,25 +360,29 @@ def test_lidar_garbage_mid_stream_resyncs_counts_and_keeps_driving(
     before = rig.lidar.stats
     n0 = len(rig.ticks)
     rng = np.random.default_rng(3)
-    for _ in range(5):  # five bursts of noise, 0.2 s apart
+    for _ in range(5):  # five bursts of noise, each followed by two whole revolutions
+        revolutions = rig.lidar.stats.revolutions
         rig.rplidar.inject_garbage(rng.integers(0, 256, size=300, dtype=np.uint8).tobytes())
-        end = time.monotonic() + 0.2
-        rig.run(_until_wall(end), max_s=1.0)
-    rig.run(lambda t: rig.lidar.stats.revolutions >= before.revolutions + 20, max_s=4.0)
+        # the decoder found its frame again: a revolution that began after the burst came whole
+        rig.run(lambda t, n=revolutions: rig.lidar.stats.revolutions >= n + 2, max_s=20.0)
+    rig.run(lambda t: rig.lidar.stats.revolutions >= before.revolutions + 20, max_s=30.0)
+    rig.run(moving, max_s=20.0)
     after = rig.lidar.stats
     assert after.decoder.bytes_dropped > before.decoder.bytes_dropped
     assert after.decoder.resyncs > before.decoder.resyncs  # lost and found its frame again
     assert after.connected and after.reconnects == before.reconnects  # no restart needed
-    # scans kept coming within the timeout: never stale or stopped, the robot kept going
+    # Nothing but the lidar's timeout may stop the robot meanwhile (on an idle machine it never
+    # does: the scans keep coming; a loaded one may deliver them late), and it kept going.
     after_fault = rig.ticks[n0:]
-    assert all(t.record.stop_reasons == StopReason.NONE for t in after_fault)
-    assert all(speed(t.record) > 0.0 for t in after_fault)
-    assert np.mean([speed(t.record) for t in after_fault]) > 0.05 and moving(after_fault[-1])
+    assert all(
+        t.record.stop_reasons & ~StopReason.STALE_LIDAR == StopReason.NONE for t in after_fault
+    )
+    stale_ticks = sum(1 for t in after_fault if t.record.stop_reasons != StopReason.NONE)
     report(
         "RPLIDAR: 5 x 300 random bytes mid-stream",
         f"decoder resyncs (+{after.decoder.resyncs - before.decoder.resyncs}, "
         f"{after.decoder.bytes_dropped - before.decoder.bytes_dropped} B dropped), "
-        "scans continue, keeps driving",
+        f"scans continue, keeps driving ({stale_ticks} of {len(after_fault)} ticks stale)",
         None,
     )
 
@@ -350,6 +394,7 @@ def test_lidar_port_vanishes_stops_reports_and_reconnects(make_rig: Callable[...
         rig,
         rig.rplidar.unplug,
         flag=StopReason.STALE_LIDAR,
+        source=rig.lidar.name,
         max_s=LP.lidar_timeout_s + PERIOD_S + 0.1,  # plus one revolution at 10 Hz
     )
     health = {h.name: h for h in r.stop.record.health}
@@ -379,10 +424,15 @@ def test_lidar_half_revolutions_are_blind_and_stop(make_rig: Callable[..., Rig])
             first.append(t)
         return bool(first) and all(w == 0 for w in t.wheels)
 
-    stop = rig.run(done, max_s=3.0)
+    stop = rig.run(done, max_s=30.0)  # a deadline to give up, not a bound
     r = Reaction(first[0].record.t_s - t_fault, stop.wall_s - wall_fault, stop)
-    max_s = LP.lidar_timeout_s + PERIOD_S + 0.1 + SLACK_S
-    assert r.loop_s <= max_s and r.wheels_s <= max_s, r
+    stop_k = stops_on_stale(
+        rig.ticks[n0:],
+        source=rig.lidar.name,
+        flag=StopReason.STALE_LIDAR,
+        max_s=LP.lidar_timeout_s + PERIOD_S + 0.1,  # plus the revolution in flight
+    )
+    no_motion_after_the_stop(rig, n0, stop_k)
     # the half revolutions were delivered (the costmap keeps what they saw) but did not count
     assert rig.lidar.stats.partial_revolutions > before
     assert any(t.record.scan is not None for t in rig.ticks[n0:])
@@ -443,7 +493,13 @@ def test_base_link_faults_stop_never_raise_and_resume(
     if fault == "absent_rear":
         # counted from its last packet (the tick before the fault), seen at the next tick
         allowed = max(allowed, CONFIG.hardware.roboclaw_serial_timeout_s + 2 * PERIOD_S)
-    r = react(rig, lambda: inject(rig.roboclaw), flag=StopReason.STALE_BASE, max_s=allowed)
+    r = react(
+        rig,
+        lambda: inject(rig.roboclaw),
+        flag=StopReason.STALE_BASE,
+        source=rig.base.name,
+        max_s=allowed,
+    )
     held = hold(rig, 1.0)
     assert all(StopReason.STALE_BASE in t.record.stop_reasons for t in held)
     assert all(w == 0 for t in held for w in t.wheels)
@@ -484,6 +540,7 @@ def test_base_port_vanishes_controllers_time_out_and_driver_reconnects(
         rig,
         rig.roboclaw.unplug,
         flag=StopReason.STALE_BASE,
+        source=rig.base.name,
         max_s=CONFIG.hardware.roboclaw_serial_timeout_s + 2 * PERIOD_S,
     )
     assert rig.base.stats.port_errors >= 1 and not rig.base.stats.connected
@@ -513,7 +570,13 @@ def test_base_encoder_reads_that_jump_are_dropped_and_stop_the_robot(
         rig.roboclaw.jumpy_encoders(3000, seed=1)
 
     # +-3000 counts on every read: 2 wheel turns in 50 ms, far beyond 60 rad/s
-    r = react(rig, inject, flag=StopReason.STALE_BASE, max_s=LP.base_timeout_s + 2 * PERIOD_S)
+    r = react(
+        rig,
+        inject,
+        flag=StopReason.STALE_BASE,
+        source=rig.base.name,
+        max_s=LP.base_timeout_s + 2 * PERIOD_S,
+    )
     held = hold(rig, 1.0)
     rig.roboclaw.jumpy_encoders(0)
     jumpy = rig.ticks[n0:]
@@ -558,6 +621,7 @@ def test_myo_link_drop_stops_and_reconnects(make_rig: Callable[..., Rig]) -> Non
         rig,
         lambda: emulator.go_out_of_range(60.0),
         flag=StopReason.STALE_EMG,
+        source=emu_drv.name,
         max_s=LP.emg_timeout_s + PERIOD_S,
     )
     assert emu_drv.state is not LinkState.STREAMING

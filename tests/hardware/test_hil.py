@@ -27,6 +27,8 @@ from core.safety import StopReason
 from core.types import Gesture, GestureOrigin, Pose2D
 from hardware.hil import HilRig, start_hil
 
+pytestmark = pytest.mark.realtime
+
 PERIOD_S = 0.05
 FRONT, REAR = 0x80, 0x81
 

@@ -6,7 +6,6 @@ length while the loop stops on STALE_EMG."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 
 import numpy as np
 import pylsl
@@ -26,15 +25,7 @@ from hardware.lsl.emulator import LslEmgOutlet, SimArm, resample
 from hardware.lsl.inlet import LslEmgSource
 from hardware.lsl.streams import LslError, list_streams, lsl_predicate
 from tests.net import require_private_network
-
-
-def _wait(pred: Callable[[], bool], timeout_s: float = 8.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
+from tests.waits import wait_until
 
 
 def _read_n(src: LslEmgSource, n: int, timeout_s: float = 10.0) -> EmgChunk:
@@ -74,6 +65,7 @@ def test_queries() -> None:
 # ---------------------------------------------------------------- through LSL
 
 
+@pytest.mark.realtime
 def test_nothing_lost_exact_values_in_order() -> None:
     require_private_network()
     n, rate = 3000, 1000.0
@@ -109,6 +101,7 @@ def test_nothing_lost_exact_values_in_order() -> None:
     assert (st.samples, st.lost_samples, st.gaps, st.reconnects) == (n, 0, (), 0)
 
 
+@pytest.mark.realtime
 def test_float_stream_in_microvolts_and_dropped_samples_from_the_timestamps() -> None:
     require_private_network()
     rate = 2000.0
@@ -156,6 +149,7 @@ def test_float_stream_in_microvolts_and_dropped_samples_from_the_timestamps() ->
     assert np.array_equal(samples[j:], played[j + 37 : n + 37])
 
 
+@pytest.mark.realtime
 def test_irregular_and_string_streams_and_absence_are_refused_in_one_line() -> None:
     require_private_network()
     irregular = pylsl.StreamOutlet(
@@ -182,6 +176,7 @@ def test_irregular_and_string_streams_and_absence_are_refused_in_one_line() -> N
     )
 
 
+@pytest.mark.realtime
 def test_list_streams_sees_the_emulator() -> None:
     require_private_network()
     outlet = LslEmgOutlet(
@@ -208,6 +203,7 @@ def test_list_streams_sees_the_emulator() -> None:
     assert s.describe().startswith("lsl:name=listed  type=EMG  4 ch  500 Hz")
 
 
+@pytest.mark.realtime
 def test_killed_outlet_is_a_gap_of_its_length_and_the_loop_stops_on_stale_emg() -> None:
     """The outlet is destroyed (its inlets see the stream lost) and started again 0.8 s later.
     The source goes stale at once, the loop's safety stage stops the robot (STALE_EMG, zero
@@ -287,6 +283,7 @@ def test_killed_outlet_is_a_gap_of_its_length_and_the_loop_stops_on_stale_emg() 
     assert not any(stale for _, stale, _ in phases["after"][5:])
 
 
+@pytest.mark.realtime
 def test_1000hz_lsl_stream_gives_the_200hz_stiffness() -> None:
     """The simulated arm at 200 Hz, resampled to 1,000 Hz and streamed: the loop-side estimator
     runs a 250-sample window, and the zeta it reaches at rest agrees with the 200 Hz value."""
@@ -319,6 +316,7 @@ def test_1000hz_lsl_stream_gives_the_200hz_stiffness() -> None:
     assert np.median(rel) < 0.03 and rel.max() < 0.25
 
 
+@pytest.mark.realtime
 def test_a_stream_without_source_id_is_found_again_by_its_query() -> None:
     """No source_id: liblsl cannot recover it, the read raises LostError, and the source's own
     reconnector finds the restarted outlet by name; the first sample after the gap is the new
@@ -341,9 +339,15 @@ def test_a_stream_without_source_id_is_found_again_by_its_query() -> None:
         src.open()
         chunks.append(_read_n(src, 300))
         outlet.stop()
-        assert _wait(lambda: not (src.read_emg(time.monotonic()) and src.stats.connected))
+        wait_until(
+            lambda: not (src.read_emg(time.monotonic()) and src.stats.connected),
+            timeout_s=30.0,
+            what="not (src.read_emg(time.monotonic()) and src.stats.connected)",
+        )
         outlet.start(wait_for_consumer=True)
-        assert _wait(lambda: src.stats.reconnects == 1)
+        wait_until(
+            lambda: src.stats.reconnects == 1, timeout_s=30.0, what="src.stats.reconnects == 1"
+        )
         chunks.append(_read_n(src, 300))
     finally:
         src.close()

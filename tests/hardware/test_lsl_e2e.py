@@ -27,6 +27,8 @@ from hardware.lsl.inlet import LslEmgSource
 from tests.net import require_private_network
 from tests.shared_data import DATA_DIR
 
+pytestmark = pytest.mark.realtime
+
 DATA = DATA_DIR / "emg" / "one-subject-myo"
 SEGMENT_ROWS = 300  # 1.5 s of each file
 CLASSES = (

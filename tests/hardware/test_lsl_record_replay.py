@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from app.config import Config
 from app.loop import ControlLoop, GestureAction
@@ -24,6 +25,8 @@ from hardware.emulation import LoopingSamples
 from hardware.lsl.emulator import LslEmgOutlet
 from hardware.lsl.inlet import LslEmgSource
 from tests.net import require_private_network
+
+pytestmark = pytest.mark.realtime
 
 
 def test_lsl_session_records_raw_emg_and_replays_tick_for_tick(tmp_path: Path) -> None:

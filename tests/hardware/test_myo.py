@@ -20,6 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.types import Gesture, GestureOrigin
+from hardware.device import Backoff
 from hardware.interfaces import Device, EmgSource, GestureSource
 from hardware.myo import bgapi, myohw
 from hardware.myo.bgapi import BgapiDecoder, Direction
@@ -29,10 +30,10 @@ from hardware.myo.driver import (
     MyoDriver,
     MyoError,
     MyoRole,
-    ReconnectBackoff,
 )
 from hardware.myo.emulator import CsvEmgProvider, MyoEmulator, ScheduledPose, parse_pose_script
 from tests.shared_data import DATA_DIR
+from tests.waits import wait_until
 
 DATA = DATA_DIR
 STREAM_CSV = DATA / "emg" / "one-subject-myo" / "stream.csv"
@@ -453,10 +454,10 @@ def test_tracker_and_backoff_validate() -> None:
         EmgSequenceTracker().observe(4, 0.0)
     with pytest.raises(ValueError, match="period_s"):
         EmgSequenceTracker(period_s=0.0)
-    backoff = ReconnectBackoff()
+    backoff = Backoff()
     assert [backoff.delay_s(k) for k in range(6)] == pytest.approx([0.2, 0.4, 0.8, 1.6, 2.0, 2.0])
     with pytest.raises(ValueError, match="max_s"):
-        ReconnectBackoff(initial_s=1.0, max_s=0.5)
+        Backoff(initial_s=1.0, max_s=0.5)
 
 
 def test_pose_script_parsing() -> None:
@@ -471,16 +472,6 @@ def test_pose_script_parsing() -> None:
 
 
 # --- driver against the emulator on ptys ---------------------------------------------------------
-
-
-def wait_for(cond: Callable[[], bool], timeout_s: float = 2.0) -> bool:
-    """Poll until cond() (not a timing assertion: the tests assert what happened, not when)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.005)
-    return cond()
 
 
 def counting_provider() -> Callable[[int], np.ndarray]:
@@ -530,6 +521,7 @@ def _start(
     return emu, drv
 
 
+@pytest.mark.realtime
 @needs_data
 def test_connect_streams_the_csv_exactly_with_poses(emulators, tmp_path: Path) -> None:
     poses = (
@@ -549,7 +541,11 @@ def test_connect_streams_the_csv_exactly_with_poses(emulators, tmp_path: Path) -
     assert emu.emg_mode is myohw.EmgMode.SEND_EMG_RAW
     assert emu.classifier_mode is myohw.ClassifierMode.ENABLED
     assert emu.emg_subscribed == (True, True, True, True)
-    assert wait_for(lambda: drv.stats().notifications >= 60 and drv.stats().poses >= 3)
+    wait_until(
+        lambda: drv.stats().notifications >= 60 and drv.stats().poses >= 3,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= 60 and drv.stats().poses >= 3",
+    )
     events = drv.read_gestures(time.monotonic())
     assert [e.gesture for e in events] == [Gesture.FIST, Gesture.WAVE_OUT, Gesture.DOUBLE_TAP]
     assert all(e.origin is GestureOrigin.ARMBAND for e in events)
@@ -576,6 +572,7 @@ def test_connect_streams_the_csv_exactly_with_poses(emulators, tmp_path: Path) -
     assert emu.commands[-1] == bgapi.Command.CONNECTION_DISCONNECT.value
 
 
+@pytest.mark.realtime
 def test_vibrate_reaches_the_armband(emulators) -> None:
     emu, drv = _start(emulators, counting_provider(), role=MyoRole.GESTURES)
     assert not drv.vibrate()  # not connected yet
@@ -583,18 +580,27 @@ def test_vibrate_reaches_the_armband(emulators) -> None:
     assert emu.unlock is myohw.UnlockType.HOLD
     assert drv.vibrate()
     assert drv.vibrate(myohw.Vibration.MEDIUM)
-    assert wait_for(lambda: len(emu.vibrations) == 2)
+    wait_until(lambda: len(emu.vibrations) == 2, timeout_s=10.0, what="len(emu.vibrations) == 2")
     assert emu.vibrations == [myohw.Vibration.SHORT, myohw.Vibration.MEDIUM]
     assert drv.stats().vibrations == 2
 
 
+@pytest.mark.realtime
 def test_garbage_on_the_line_is_counted_and_loses_nothing(emulators) -> None:
     emu, drv = _start(emulators, counting_provider())
     drv.open()
-    assert wait_for(lambda: drv.stats().notifications >= 10)
+    wait_until(
+        lambda: drv.stats().notifications >= 10,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= 10",
+    )
     garbage = bytes(range(0x78, 0x80)) * 4  # technology bits set: never a header
     emu.inject_garbage(garbage)
-    assert wait_for(lambda: drv.stats().notifications >= 40)
+    wait_until(
+        lambda: drv.stats().notifications >= 40,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= 40",
+    )
     chunk = drv.read_emg(time.monotonic())
     np.testing.assert_array_equal(chunk.samples, counting_rows(len(chunk)))
     stats = drv.stats()
@@ -602,14 +608,27 @@ def test_garbage_on_the_line_is_counted_and_loses_nothing(emulators) -> None:
     assert stats.state is LinkState.STREAMING and stats.lost_notifications == 0
 
 
+@pytest.mark.realtime
 def test_drop_accounting_detects_injected_drops(emulators) -> None:
     emu, drv = _start(emulators, counting_provider())
     drv.open()
-    assert wait_for(lambda: drv.stats().notifications >= 20)
+    wait_until(
+        lambda: drv.stats().notifications >= 20,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= 20",
+    )
     emu.drop_notifications(1)
-    assert wait_for(lambda: drv.stats().notifications >= 50)
+    wait_until(
+        lambda: drv.stats().notifications >= 50,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= 50",
+    )
     emu.drop_notifications(6)  # a whole round of the four characteristics, and two more
-    assert wait_for(lambda: drv.stats().lost_notifications >= 7, timeout_s=2.5)
+    wait_until(
+        lambda: drv.stats().lost_notifications >= 7,
+        timeout_s=10.0,
+        what="drv.stats().lost_notifications >= 7",
+    )
     stats = drv.stats()
     assert stats.lost_notifications == 7 == emu.notifications_dropped
     assert stats.drop_rate == pytest.approx(7 / (stats.notifications + 7))
@@ -621,12 +640,21 @@ def test_drop_accounting_detects_injected_drops(emulators) -> None:
     np.testing.assert_array_equal(chunk.samples, rows[sent_rows])
 
 
+@pytest.mark.realtime
 def test_out_of_range_goes_stale_then_reconnects(emulators) -> None:
     emu, drv = _start(emulators, counting_provider())
     drv.open()
-    assert wait_for(lambda: drv.stats().notifications >= 10)
+    wait_until(
+        lambda: drv.stats().notifications >= 10,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= 10",
+    )
     emu.go_out_of_range(60.0)
-    assert wait_for(lambda: drv.state is LinkState.RECONNECTING)
+    wait_until(
+        lambda: drv.state is LinkState.RECONNECTING,
+        timeout_s=10.0,
+        what="drv.state is LinkState.RECONNECTING",
+    )
     stats = drv.stats()
     assert "0x0208 CONNECTION_TIMEOUT" in (stats.last_error or "")
     assert stats.next_retry_s is not None
@@ -638,44 +666,85 @@ def test_out_of_range_goes_stale_then_reconnects(emulators) -> None:
     assert len(drv.read_emg(time.monotonic())) == 0
     assert drv.last_sample_s() == stale_since
     emu.come_back_in_range()
-    assert wait_for(lambda: drv.state is LinkState.STREAMING, timeout_s=2.5)
+    wait_until(
+        lambda: drv.state is LinkState.STREAMING,
+        timeout_s=10.0,
+        what="drv.state is LinkState.STREAMING",
+    )
     n_before = drv.stats().notifications
-    assert wait_for(lambda: drv.stats().notifications >= n_before + 10)
+    wait_until(
+        lambda: drv.stats().notifications >= n_before + 10,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= n_before + 10",
+    )
     stats = drv.stats()
     assert stats.reconnects == 1 and emu.connections == 2
     assert (drv.last_sample_s() or 0.0) > stale_since
     assert emu.emg_subscribed == (True, True, True, True)
 
 
+@pytest.mark.realtime
 def test_a_silent_stall_is_treated_as_a_lost_link(emulators) -> None:
     emu, drv = _start(emulators, counting_provider())
     drv.stall_timeout_s = 0.3
     drv.open()
-    assert wait_for(lambda: drv.stats().notifications >= 10)
+    wait_until(
+        lambda: drv.stats().notifications >= 10,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= 10",
+    )
     emu.stall(60.0)  # connected, but no EMG any more
-    assert wait_for(lambda: drv.stats().reconnects == 1, timeout_s=2.5)
+    wait_until(
+        lambda: drv.stats().reconnects == 1, timeout_s=10.0, what="drv.stats().reconnects == 1"
+    )
     assert "sent no EMG for 0.3 s" in (drv.stats().last_error or "")
     n_before = drv.stats().notifications
-    assert wait_for(lambda: drv.stats().notifications >= n_before + 10)
+    wait_until(
+        lambda: drv.stats().notifications >= n_before + 10,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= n_before + 10",
+    )
     assert emu.connections == 2
 
 
+@pytest.mark.realtime
 def test_unplug_then_replug_reconnects(emulators, tmp_path: Path) -> None:
     link = tmp_path / "ttyMyo"
     emu, drv = _start(emulators, counting_provider(), link=link)
     assert drv.port_url == str(link)
     drv.open()
-    assert wait_for(lambda: drv.stats().notifications >= 10)
+    wait_until(
+        lambda: drv.stats().notifications >= 10,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= 10",
+    )
     emu.unplug()
-    assert wait_for(lambda: drv.state is LinkState.RECONNECTING)
-    assert wait_for(lambda: "cannot reopen" in (drv.stats().last_error or ""), timeout_s=1.0)
+    wait_until(
+        lambda: drv.state is LinkState.RECONNECTING,
+        timeout_s=10.0,
+        what="drv.state is LinkState.RECONNECTING",
+    )
+    wait_until(
+        lambda: "cannot reopen" in (drv.stats().last_error or ""),
+        timeout_s=10.0,
+        what='"cannot reopen" in (drv.stats().last_error or "")',
+    )
     emu.replug()
-    assert wait_for(lambda: drv.state is LinkState.STREAMING, timeout_s=2.5)
+    wait_until(
+        lambda: drv.state is LinkState.STREAMING,
+        timeout_s=10.0,
+        what="drv.state is LinkState.STREAMING",
+    )
     n_before = drv.stats().notifications
-    assert wait_for(lambda: drv.stats().notifications >= n_before + 10)
+    wait_until(
+        lambda: drv.stats().notifications >= n_before + 10,
+        timeout_s=10.0,
+        what="drv.stats().notifications >= n_before + 10",
+    )
     assert drv.stats().reconnects == 1
 
 
+@pytest.mark.realtime
 @needs_data
 def test_two_armbands_one_for_emg_one_for_gestures(emulators) -> None:
     poses = ((0.02, myohw.MyoPose.FIST), (0.08, myohw.MyoPose.FINGERS_SPREAD))
@@ -692,7 +761,11 @@ def test_two_armbands_one_for_emg_one_for_gestures(emulators) -> None:
     )
     stiffness.open()
     gestures.open()
-    assert wait_for(lambda: gestures.stats().poses >= 2 and stiffness.stats().notifications >= 40)
+    wait_until(
+        lambda: gestures.stats().poses >= 2 and stiffness.stats().notifications >= 40,
+        timeout_s=10.0,
+        what="gestures.stats().poses >= 2 and stiffness.stats().notifications >= 40",
+    )
     assert emu_a.classifier_mode is myohw.ClassifierMode.DISABLED and emu_a.poses_sent == []
     assert stiffness.read_gestures(time.monotonic()) == []
     assert [e.gesture for e in gestures.read_gestures(time.monotonic())] == [
@@ -704,11 +777,16 @@ def test_two_armbands_one_for_emg_one_for_gestures(emulators) -> None:
     b = gestures.read_emg(time.monotonic())
     np.testing.assert_array_equal(b.samples, counting_rows(len(b)))
     assert gestures.vibrate()
-    assert wait_for(lambda: emu_b.vibrations == [myohw.Vibration.SHORT])
+    wait_until(
+        lambda: emu_b.vibrations == [myohw.Vibration.SHORT],
+        timeout_s=10.0,
+        what="emu_b.vibrations == [myohw.Vibration.SHORT]",
+    )
     assert emu_a.vibrations == []
     assert (stiffness.stats().mac, gestures.stats().mac) == (MAC_A, MAC_B)
 
 
+@pytest.mark.realtime
 def test_wrong_mac_gives_a_clear_error(emulators) -> None:
     emu, drv = _start(emulators, counting_provider(), driver_mac=MAC_B)
     drv.timeout_s = 0.3
@@ -736,6 +814,7 @@ def test_emulator_validates_its_csv(tmp_path: Path) -> None:
         CsvEmgProvider(bad)
 
 
+@pytest.mark.realtime
 @needs_data
 def test_emulate_command_prints_the_pty_and_serves_until_interrupted() -> None:
     argv = ["-m", "hardware.myo.emulator", "--csv", str(STREAM_CSV), "--poses", "0.05:wave_in"]
@@ -751,7 +830,11 @@ def test_emulate_command_prints_the_pty_and_serves_until_interrupted() -> None:
         drv = MyoDriver(path, timeout_s=2.0)
         drv.open()
         try:
-            assert wait_for(lambda: drv.stats().poses >= 1 and drv.stats().notifications >= 10)
+            wait_until(
+                lambda: drv.stats().poses >= 1 and drv.stats().notifications >= 10,
+                timeout_s=10.0,
+                what="drv.stats().poses >= 1 and drv.stats().notifications >= 10",
+            )
             assert [e.gesture for e in drv.read_gestures(time.monotonic())] == [Gesture.WAVE_IN]
             chunk = drv.read_emg(time.monotonic())
             np.testing.assert_array_equal(

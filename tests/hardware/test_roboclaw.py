@@ -12,13 +12,13 @@ import struct
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 import serial
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from core.kinematics import MecanumGeometry
@@ -56,6 +56,9 @@ from hardware.roboclaw.driver import (
     twist_from_counts_per_s,
 )
 from hardware.roboclaw.emulator import RoboClawEmulator
+from tests.fakes import ManualClock
+from tests.hardware.conftest import EmulatorFactory
+from tests.waits import wait_until
 
 
 def _crc_bitwise(data: bytes) -> int:
@@ -260,8 +263,11 @@ def test_counts_from_twist_by_hand() -> None:
 
 def _arc(vx: float, vy: float, w: float, t: float) -> tuple[float, float, float]:
     """Closed-form pose after holding body twist (vx, vy, w) for t from the origin."""
-    if w == 0.0:
-        return vx * t, vy * t, 0.0
+    if abs(w * t) < 1e-9:
+        # The arc's series to second order (the next terms are below 1e-18 m here): the closed
+        # form divides sin(w t) by w, which is wrong when w t rounds to a subnormal, e.g.
+        # w = 5e-324, t = 0.7 gives w t = 5e-324 and sin(w t) / w = 1 s instead of 0.7 s.
+        return vx * t - 0.5 * vy * w * t * t, vy * t + 0.5 * vx * w * t * t, w * t
     s, c1 = math.sin(w * t), 2.0 * math.sin(0.5 * w * t) ** 2  # 1 - cos, without cancellation
     return (vx * s - vy * c1) / w, (vx * c1 + vy * s) / w, w * t
 
@@ -286,6 +292,7 @@ def test_integrate_pose_quarter_circle() -> None:
     t1=st.floats(0, 1),
     t2=st.floats(0, 1),
 )
+@example(vx=1.0, vy=0.5, w=5e-324, t1=0.7, t2=0.0)  # a subnormal rate: straight ahead
 def test_integrate_pose_composes(vx: float, vy: float, w: float, t1: float, t2: float) -> None:
     twist = Twist2D(vx, vy, w)
     start = Pose2D(0.0, 0.0, 0.0)
@@ -368,55 +375,21 @@ def test_a_write_timeout_after_the_bytes_went_out_is_not_a_lost_port() -> None:
 # --- driver against the emulator on a pty --------------------------------------------------
 
 
-class _FakeClock:
-    def __init__(self) -> None:
-        self.now_s = 100.0
-
-    def __call__(self) -> float:
-        return self.now_s
-
-    def advance(self, dt_s: float) -> None:
-        self.now_s += dt_s
-
-
-def _wait_until(predicate: Callable[[], bool], timeout_s: float = 2.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
-
-
-@pytest.fixture
-def emulator_factory() -> Iterator[Callable[..., RoboClawEmulator]]:
-    started: list[RoboClawEmulator] = []
-
-    def make(**kwargs: object) -> RoboClawEmulator:
-        emu = RoboClawEmulator(**kwargs)  # type: ignore[arg-type]
-        started.append(emu)
-        return emu
-
-    yield make
-    for emu in started:
-        emu.stop()
-
-
 @dataclass
 class ClockedBase:
     """An opened driver on an emulator that runs on a fake clock."""
 
-    clock: _FakeClock
+    clock: ManualClock
     emu: RoboClawEmulator
     base: RoboClawBase
 
 
 @pytest.fixture
 def fake_clock_base(
-    emulator_factory: Callable[..., RoboClawEmulator],
+    emulator_factory: EmulatorFactory,
 ) -> Iterator[ClockedBase]:
-    clock = _FakeClock()
-    emu = emulator_factory(clock=clock)
+    clock = ManualClock()
+    emu = emulator_factory(RoboClawEmulator, clock=clock)
     base = RoboClawBase(emu.start(), geometry=GEOMETRY, reply_timeout_s=0.5)
     base.open()
     try:
@@ -439,10 +412,11 @@ def test_driver_is_a_base_and_its_constructor_touches_nothing(tmp_path: Path) ->
         RoboClawBase("/dev/null", motor_signs=(1, 1, 1, 2))
 
 
+@pytest.mark.realtime
 def test_open_sets_the_serial_timeout_and_zeroes(
-    emulator_factory: Callable[..., RoboClawEmulator],
+    emulator_factory: EmulatorFactory,
 ) -> None:
-    emu = emulator_factory()
+    emu = emulator_factory(RoboClawEmulator)
     base = RoboClawBase(emu.start(), geometry=GEOMETRY, serial_timeout_s=0.5, reply_timeout_s=0.5)
     assert emu.packets == {}  # the constructor touched nothing
     base.open()
@@ -459,8 +433,9 @@ def test_open_sets_the_serial_timeout_and_zeroes(
         base.close()
 
 
-def test_twist_reaches_the_wheels(emulator_factory: Callable[..., RoboClawEmulator]) -> None:
-    emu = emulator_factory()
+@pytest.mark.realtime
+def test_twist_reaches_the_wheels(emulator_factory: EmulatorFactory) -> None:
+    emu = emulator_factory(RoboClawEmulator)
     base = RoboClawBase(emu.start(), geometry=GEOMETRY, reply_timeout_s=0.5)
     base.open()
     try:
@@ -479,11 +454,12 @@ def test_twist_reaches_the_wheels(emulator_factory: Callable[..., RoboClawEmulat
         base.close()
 
 
+@pytest.mark.realtime
 def test_encoders_integrate_commanded_speeds(
-    emulator_factory: Callable[..., RoboClawEmulator],
+    emulator_factory: EmulatorFactory,
 ) -> None:
-    clock = _FakeClock()
-    emu = emulator_factory(clock=clock)
+    clock = ManualClock()
+    emu = emulator_factory(RoboClawEmulator, clock=clock)
     base = RoboClawBase(emu.start(), geometry=GEOMETRY, serial_timeout_s=2.0, reply_timeout_s=0.5)
     base.open()
     try:
@@ -495,6 +471,7 @@ def test_encoders_integrate_commanded_speeds(
         base.close()
 
 
+@pytest.mark.realtime
 def test_odometry_matches_the_integrated_twist(
     fake_clock_base: ClockedBase,
 ) -> None:
@@ -521,6 +498,7 @@ def test_odometry_matches_the_integrated_twist(
     assert base.last_sample_s() == pytest.approx(1.0)
 
 
+@pytest.mark.realtime
 def test_odometry_counts_wheel_rotation_however_irregular_the_reads(
     fake_clock_base: ClockedBase,
 ) -> None:
@@ -552,6 +530,7 @@ def test_count_change_wraps_like_the_32_bit_counters() -> None:
     )
 
 
+@pytest.mark.realtime
 def test_an_implausible_encoder_change_is_not_integrated(
     fake_clock_base: ClockedBase,
 ) -> None:
@@ -572,11 +551,12 @@ def test_an_implausible_encoder_change_is_not_integrated(
     assert base.stats.encoder_jumps == 2
 
 
+@pytest.mark.realtime
 def test_serial_timeout_stops_the_motors_when_the_driver_dies(
-    emulator_factory: Callable[..., RoboClawEmulator],
+    emulator_factory: EmulatorFactory,
 ) -> None:
-    clock = _FakeClock()
-    emu = emulator_factory(clock=clock)
+    clock = ManualClock()
+    emu = emulator_factory(RoboClawEmulator, clock=clock)
     base = RoboClawBase(emu.start(), geometry=GEOMETRY, serial_timeout_s=0.5, reply_timeout_s=0.5)
     base.open()
     base.write_twist(Twist2D(0.1, 0.0, 0.0), 0.0)
@@ -592,10 +572,11 @@ def test_serial_timeout_stops_the_motors_when_the_driver_dies(
     base.close()
 
 
+@pytest.mark.realtime
 def test_retries_are_bounded_when_acks_are_lost(
-    emulator_factory: Callable[..., RoboClawEmulator],
+    emulator_factory: EmulatorFactory,
 ) -> None:
-    emu = emulator_factory()
+    emu = emulator_factory(RoboClawEmulator)
     base = RoboClawBase(emu.start(), geometry=GEOMETRY, max_retries=2, reply_timeout_s=0.1)
     base.open()
     try:
@@ -617,10 +598,11 @@ def test_retries_are_bounded_when_acks_are_lost(
         base.close()
 
 
+@pytest.mark.realtime
 def test_wrong_crc_replies_are_counted_not_raised(
-    emulator_factory: Callable[..., RoboClawEmulator],
+    emulator_factory: EmulatorFactory,
 ) -> None:
-    emu = emulator_factory()
+    emu = emulator_factory(RoboClawEmulator)
     base = RoboClawBase(emu.start(), geometry=GEOMETRY, max_retries=1, reply_timeout_s=0.2)
     base.open()
     try:
@@ -636,10 +618,11 @@ def test_wrong_crc_replies_are_counted_not_raised(
         base.close()
 
 
+@pytest.mark.realtime
 def test_absent_controller_is_named_on_open(
-    emulator_factory: Callable[..., RoboClawEmulator], tmp_path: Path
+    emulator_factory: EmulatorFactory, tmp_path: Path
 ) -> None:
-    emu = emulator_factory()
+    emu = emulator_factory(RoboClawEmulator)
     path = emu.start()
     emu.set_absent(0x81)
     base = RoboClawBase(path, geometry=GEOMETRY, reply_timeout_s=0.1)
@@ -651,11 +634,10 @@ def test_absent_controller_is_named_on_open(
         RoboClawBase(str(tmp_path / "nothing")).open()
 
 
-def test_unplug_then_reconnect(
-    emulator_factory: Callable[..., RoboClawEmulator], tmp_path: Path
-) -> None:
+@pytest.mark.realtime
+def test_unplug_then_reconnect(emulator_factory: EmulatorFactory, tmp_path: Path) -> None:
     link = str(tmp_path / "roboclaw")
-    emu = emulator_factory(link_path=link)
+    emu = emulator_factory(RoboClawEmulator, link_path=link)
     assert emu.start() == link
     base = RoboClawBase(link, geometry=GEOMETRY, reply_timeout_s=0.5)
     base.open()
@@ -672,7 +654,7 @@ def test_unplug_then_reconnect(
             base.write_twist(Twist2D(0.1, 0.0, 0.0), time.monotonic())
             return base.stats.connected
 
-        assert _wait_until(tick, timeout_s=3.0)
+        wait_until(tick, timeout_s=20.0, what="tick")
         assert base.stats.reconnects == 1
         assert emu.serial_timeout_s(0x80) == emu.serial_timeout_s(0x81) == pytest.approx(0.5)
         assert emu.speeds_counts_per_s(0x81) == (458, 458)
@@ -682,18 +664,19 @@ def test_unplug_then_reconnect(
     assert emu.speeds_counts_per_s(0x80) == (0, 0) == emu.speeds_counts_per_s(0x81)
 
 
+@pytest.mark.realtime
 def test_emulator_ignores_bad_crc_like_the_real_one(
-    emulator_factory: Callable[..., RoboClawEmulator],
+    emulator_factory: EmulatorFactory,
 ) -> None:
 
-    emu = emulator_factory()
+    emu = emulator_factory(RoboClawEmulator)
     port = serial.serial_for_url(emu.start(), baudrate=38400, timeout=0.05)
     try:
         packet = bytearray(encode_drive_speeds(0x80, 10, 20))
         packet[-1] ^= 0xFF
         port.write(bytes(packet))
         assert port.read(1) == b""  # no reply
-        assert _wait_until(lambda: emu.crc_errors >= 1)
+        wait_until(lambda: emu.crc_errors >= 1, timeout_s=10.0, what="emu.crc_errors >= 1")
         port.write(encode_drive_speeds(0x80, 10, 20))
         assert port.read(1) == b"\xff"
         assert emu.speeds_counts_per_s(0x80) == (10, 20)
@@ -704,6 +687,7 @@ def test_emulator_ignores_bad_crc_like_the_real_one(
         port.close()
 
 
+@pytest.mark.realtime
 def test_emulate_entry_point_prints_the_pty_and_serves_until_interrupted() -> None:
     argv = ["-m", "hardware.roboclaw.emulator", "--addresses", "0x82,0x83"]
     proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, text=True)

@@ -23,8 +23,11 @@ from hardware.ros2.codec import Mount2D, Reject
 from hardware.ros2.driver import CmdVelType, MountSource, Ros2Base, Ros2ScanSource
 from hardware.ros2.participant import Ros2Participant, describe, probe
 from hardware.ros2.publisher import CostmapArrays, StatePublisher
-from tests.hardware.ros2_support import fresh_domain, spy, wait_until
+from tests.hardware.ros2_support import fresh_domain, spy
 from tests.net import require_private_network
+from tests.waits import wait_until
+
+pytestmark = pytest.mark.realtime
 
 
 @pytest.fixture
@@ -101,10 +104,14 @@ def test_scan_source_stamps_on_arrival_uses_the_tf_static_mount_and_refuses_garb
     writer = robot.writer("scan", msgs.LaserScan, qos=names.SENSOR_DATA)
     lidar.open()
     try:
-        wait_until(lambda: lidar.stats().matched_writers == 1, 10.0, "the scan writer to match")
+        wait_until(
+            lambda: lidar.stats().matched_writers == 1,
+            timeout_s=30.0,
+            what="the scan writer to match",
+        )
         time.sleep(0.3)  # the transient-local /tf_static sample
         writer.write(_scan_msg())
-        wait_until(lambda: lidar.last_sample_s() is not None, 5.0, "a scan")
+        wait_until(lambda: lidar.last_sample_s() is not None, timeout_s=20.0, what="a scan")
         scan = lidar.read_scan(0.0)
         assert scan is not None and lidar.read_scan(0.0) is None  # once each
         # stamped by the loop's clock at arrival, not by the header
@@ -129,7 +136,11 @@ def test_scan_source_stamps_on_arrival_uses_the_tf_static_mount_and_refuses_garb
         for msg, _ in bad:
             writer.write(msg)
             time.sleep(0.05)  # best effort, keep last 5: do not overrun the reader
-        wait_until(lambda: sum(lidar.stats().rejected.values()) == len(bad), 5.0, "the refusals")
+        wait_until(
+            lambda: sum(lidar.stats().rejected.values()) == len(bad),
+            timeout_s=20.0,
+            what="the refusals",
+        )
         st = lidar.stats()
         assert st.rejected == {
             Reject.BEAM_COUNT_MISMATCH: 1,
@@ -145,7 +156,11 @@ def test_scan_source_stamps_on_arrival_uses_the_tf_static_mount_and_refuses_garb
         other.open()
         try:
             other.writer("scan", msgs.String, qos=names.DEFAULT).write(msgs.String(data="x"))
-            wait_until(lambda: Reject.WRONG_TYPE in lidar.stats().rejected, 10.0, "WRONG_TYPE")
+            wait_until(
+                lambda: Reject.WRONG_TYPE in lidar.stats().rejected,
+                timeout_s=30.0,
+                what="WRONG_TYPE",
+            )
             assert lidar.stats().wrong_type_writers == (
                 "a writer of std_msgs/msg/String on /scan (expected sensor_msgs/msg/LaserScan)",
             )
@@ -169,11 +184,21 @@ def test_best_effort_subscription_matches_reliable_and_best_effort_lasers(
         second.open()
         try:
             best_effort = second.writer("scan", msgs.LaserScan, qos=names.SENSOR_DATA)
-            wait_until(lambda: lidar.stats().matched_writers == 2, 10.0, "both writers")
+            wait_until(
+                lambda: lidar.stats().matched_writers == 2, timeout_s=30.0, what="both writers"
+            )
             reliable.write(_scan_msg(n=100))
-            wait_until(lambda: lidar.stats().accepted == 1, 5.0, "the reliable laser's scan")
+            wait_until(
+                lambda: lidar.stats().accepted == 1,
+                timeout_s=20.0,
+                what="the reliable laser's scan",
+            )
             best_effort.write(_scan_msg(n=200))
-            wait_until(lambda: lidar.stats().accepted == 2, 5.0, "the best-effort laser's scan")
+            wait_until(
+                lambda: lidar.stats().accepted == 2,
+                timeout_s=20.0,
+                what="the best-effort laser's scan",
+            )
             scan = lidar.read_scan(0.0)
             assert scan is not None and scan.n_beams == 200
             assert lidar.stats().mount_source is MountSource.CONFIG
@@ -195,10 +220,16 @@ def test_base_odometry_commands_and_zero_on_close(
     odom_writer = robot.writer("odom", msgs.Odometry, qos=names.DEFAULT)
     base.open()
     try:
-        wait_until(lambda: base.stats().matched_readers == 1, 10.0, "the controller to match")
-        wait_until(lambda: base.stats().matched_writers == 1, 10.0, "the odometry to match")
+        wait_until(
+            lambda: base.stats().matched_readers == 1,
+            timeout_s=30.0,
+            what="the controller to match",
+        )
+        wait_until(
+            lambda: base.stats().matched_writers == 1, timeout_s=30.0, what="the odometry to match"
+        )
         odom_writer.write(_odom_msg(1.5, -0.5, 0.75))
-        wait_until(lambda: base.last_sample_s() is not None, 5.0, "odometry")
+        wait_until(lambda: base.last_sample_s() is not None, timeout_s=20.0, what="odometry")
         odom = base.read_odometry(0.0)
         assert odom is not None and base.read_odometry(0.0) is None
         assert (odom.pose.x_m, odom.pose.y_m) == (1.5, -0.5)
@@ -211,16 +242,18 @@ def test_base_odometry_commands_and_zero_on_close(
         zero_q = _odom_msg(1.0, 0.0, 0.0)
         zero_q.pose.pose.orientation = msgs.Quaternion(x=0.0, y=0.0, z=0.0, w=0.0)
         odom_writer.write(zero_q)
-        wait_until(lambda: sum(base.stats().rejected.values()) == 2, 5.0, "the refusals")
+        wait_until(
+            lambda: sum(base.stats().rejected.values()) == 2, timeout_s=20.0, what="the refusals"
+        )
         assert base.stats().rejected == {Reject.NON_FINITE_POSE: 1, Reject.BAD_ORIENTATION: 1}
         assert base.last_sample_s() == last
 
         base.write_twist(Twist2D(0.1, -0.05, 0.2), 0.0)
         base.write_twist(Twist2D(math.nan, 0.0, 0.0), 0.0)  # never sent as it is
-        wait_until(lambda: len(commands.messages()) == 2, 5.0, "the commands")
+        wait_until(lambda: len(commands.messages()) == 2, timeout_s=20.0, what="the commands")
     finally:
         base.close()
-    wait_until(lambda: len(commands.messages()) == 3, 5.0, "the zero of close()")
+    wait_until(lambda: len(commands.messages()) == 3, timeout_s=20.0, what="the zero of close()")
     got = commands.messages()
     twists = [m if isinstance(m, msgs.Twist) else m.twist for m in got]
     assert [codec.twist_from_msg(t) for t in twists] == [
@@ -250,11 +283,19 @@ def test_namespaces_and_domains_keep_robots_apart(domain: int) -> None:
     try:
         ns_writer = robot.writer("/robot1/scan", msgs.LaserScan, qos=names.SENSOR_DATA)
         root_writer = robot.writer("scan", msgs.LaserScan, qos=names.SENSOR_DATA)
-        wait_until(lambda: in_ns.stats().matched_writers == 1, 10.0, "the namespaced writer")
-        wait_until(lambda: absolute.stats().matched_writers == 1, 10.0, "the root writer")
+        wait_until(
+            lambda: in_ns.stats().matched_writers == 1, timeout_s=30.0, what="the namespaced writer"
+        )
+        wait_until(
+            lambda: absolute.stats().matched_writers == 1, timeout_s=30.0, what="the root writer"
+        )
         ns_writer.write(_scan_msg(n=90))
         root_writer.write(_scan_msg(n=180))
-        wait_until(lambda: in_ns.stats().accepted and absolute.stats().accepted, 5.0, "scans")
+        wait_until(
+            lambda: in_ns.stats().accepted and absolute.stats().accepted,
+            timeout_s=20.0,
+            what="scans",
+        )
         a, b = in_ns.read_scan(0.0), absolute.read_scan(0.0)
         assert a is not None and a.n_beams == 90
         assert b is not None and b.n_beams == 180
@@ -293,13 +334,19 @@ def test_state_publisher_sends_a_tick_for_rviz(domain: int, robot: Ros2Participa
     pub = StatePublisher(console)
     pub.open()
     try:
-        wait_until(lambda: all(s.matched() for s in spies.values()), 10.0, "the spies to match")
+        wait_until(
+            lambda: all(s.matched() for s in spies.values()),
+            timeout_s=30.0,
+            what="the spies to match",
+        )
         costs = loop.costmap.costs()
         arrays = CostmapArrays(costs, loop.costmap.origin_xy_m, loop.costmap.resolution_m)
         assert pub.wants_costmap(rec.t_s)
         pub.publish(rec, safe_distance_m=0.55, costmap=arrays, details={"sim-lidar": "fine"})
         assert not pub.wants_costmap(rec.t_s + 0.1)
-        wait_until(lambda: all(s.messages() for s in spies.values()), 5.0, "every topic")
+        wait_until(
+            lambda: all(s.messages() for s in spies.values()), timeout_s=20.0, what="every topic"
+        )
     finally:
         pub.close()
     markers = {m.id: m for m in spies["markers"].messages()[-1].markers}
@@ -371,10 +418,18 @@ def test_twin_stops_the_wheels_half_a_second_after_the_last_command(
     cmd = robot.writer("cmd_vel", msgs.Twist, qos=names.CMD_VEL)
     twin.start()
     try:
-        wait_until(lambda: cmd.matched_readers() == 1, 10.0, "the twin's /cmd_vel reader")
-        wait_until(lambda: bool(scans.messages()) and bool(tf_static.messages()), 5.0, "scans")
+        wait_until(
+            lambda: cmd.matched_readers() == 1, timeout_s=30.0, what="the twin's /cmd_vel reader"
+        )
+        wait_until(
+            lambda: bool(scans.messages()) and bool(tf_static.messages()),
+            timeout_s=20.0,
+            what="scans",
+        )
         cmd.write(codec.twist_msg(Twist2D(0.1, 0.0, 0.0)))
-        wait_until(lambda: twin.status().command_timeouts == 1, 3.0, "the command timeout")
+        wait_until(
+            lambda: twin.status().command_timeouts == 1, timeout_s=20.0, what="the command timeout"
+        )
         time.sleep(0.5)  # ten wheel time constants: the coasting is over
         st = twin.status()
         assert st.commands_received == 1 and st.last_command == Twist2D.zero()

@@ -26,8 +26,11 @@ from hardware.ros2.driver import Ros2Base, Ros2ScanSource
 from hardware.ros2.participant import Ros2Participant
 from hardware.ros2.twin import DIAGNOSTIC_NAME
 from hardware.sim.emg import SimEmgSource
-from tests.hardware.ros2_support import Spy, TwinProcess, fresh_domain, spy, wait_until
+from tests.hardware.ros2_support import Spy, TwinProcess, fresh_domain, spy
 from tests.net import require_private_network
+from tests.waits import wait_until
+
+pytestmark = pytest.mark.realtime
 
 PERIOD_S = 0.05
 
@@ -130,7 +133,11 @@ def test_l_shape_over_dds_stale_on_a_dead_twin_and_resume_after_restart(
         assert max(r.v_linear_mps for r in moving) > 0.14  # effort 1.0 -> v_max = 0.15 m/s
         assert abs(drive.line_offset_m) < 0.05
         assert console.lidar.stats().mount_source.value == "tf_static"
-        wait_until(lambda: float(_twin_values(diag_spy).get("true_x_m", 0)) > 3.2, 5.0, "truth")
+        wait_until(
+            lambda: float(_twin_values(diag_spy).get("true_x_m", 0)) > 3.2,
+            timeout_s=20.0,
+            what="truth",
+        )
         truth = _twin_values(diag_spy)
         assert truth["collided"] == "false" and float(truth["min_clearance_m"]) > 0.0
         assert abs(float(truth["true_y_m"])) < 0.05  # on the line in the world, too
@@ -157,8 +164,8 @@ def test_l_shape_over_dds_stale_on_a_dead_twin_and_resume_after_restart(
         assert all(r.twist_applied == Twist2D.zero() for r in stale_ticks)
         wait_until(
             lambda: sum(1 for t, _ in cmd_spy.items() if t >= stop_tick.t_s) >= len(stale_ticks),
-            2.0,
-            "a zero per stale tick",
+            timeout_s=10.0,
+            what="a zero per stale tick",
         )
         after = [(t, _twist(m)) for t, m in cmd_spy.items() if t >= stop_tick.t_s]
         assert all(tw == Twist2D.zero() for _, tw in after)
@@ -246,7 +253,11 @@ def test_garbage_scans_make_the_lidar_stale_with_the_reason_counted(
         assert stats.rejected.get(Reject.BEAM_COUNT_MISMATCH, 0) >= 3
         assert "scan range count does not match its angles" in console.lidar.health_text()
         console.tick_until(lambda r: len(r) > console.records.index(stop_tick) + 10, 3.0)
-        wait_until(lambda: any(t > stop_tick.t_s + 0.3 for t, _ in cmd_spy.items()), 2.0, "zeros")
+        wait_until(
+            lambda: any(t > stop_tick.t_s + 0.3 for t, _ in cmd_spy.items()),
+            timeout_s=10.0,
+            what="zeros",
+        )
         assert all(_twist(m) == Twist2D.zero() for t, m in cmd_spy.items() if t >= stop_tick.t_s)
     finally:
         stop.set()

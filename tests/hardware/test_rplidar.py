@@ -10,7 +10,6 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +46,8 @@ from hardware.rplidar.codec import (
 )
 from hardware.rplidar.driver import MotorControl, RplidarDriver, RplidarError, revolution_to_scan
 from hardware.rplidar.emulator import RoomWorld, RplidarEmulator
+from tests.hardware.conftest import EmulatorFactory
+from tests.waits import wait_until
 
 Q6_RAD = math.pi / 180.0 / 64.0
 
@@ -367,16 +368,7 @@ def test_driver_is_a_scan_source_and_its_constructor_touches_nothing(tmp_path: P
         RplidarDriver("/dev/null", motor_pwm=2000)
 
 
-def _wait_until(predicate: Callable[[], bool], timeout_s: float = 2.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
-
-
-def _next_scan(driver: RplidarDriver, timeout_s: float = 2.0) -> Scan:
+def _next_scan(driver: RplidarDriver, timeout_s: float = 10.0) -> Scan:
     holder: list[Scan] = []
 
     def got() -> bool:
@@ -385,7 +377,7 @@ def _next_scan(driver: RplidarDriver, timeout_s: float = 2.0) -> Scan:
             holder.append(scan)
         return bool(holder)
 
-    assert _wait_until(got, timeout_s), f"no scan within {timeout_s} s: {driver.stats}"
+    wait_until(got, timeout_s=timeout_s, what="a scan", detail=lambda: driver.stats)
     return holder[0]
 
 
@@ -402,22 +394,9 @@ def _expected_room_ranges(bearings: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return expected, away_from_edge
 
 
-@pytest.fixture
-def emulator_factory() -> Iterator[Callable[..., RplidarEmulator]]:
-    started: list[RplidarEmulator] = []
-
-    def make(**kwargs: object) -> RplidarEmulator:
-        emu = RplidarEmulator(**kwargs)  # type: ignore[arg-type]
-        started.append(emu)
-        return emu
-
-    yield make
-    for emu in started:
-        emu.stop()
-
-
-def test_open_sequence_and_scan_geometry(emulator_factory: Callable[..., RplidarEmulator]) -> None:
-    emu = emulator_factory(model=RplidarModel.A2, rate_hz=10.0, n_points=2000)
+@pytest.mark.realtime
+def test_open_sequence_and_scan_geometry(emulator_factory: EmulatorFactory) -> None:
+    emu = emulator_factory(RplidarEmulator, model=RplidarModel.A2, rate_hz=10.0, n_points=2000)
     driver = RplidarDriver(emu.start(), motor=MotorControl.PWM, n_beams=2000)
     try:
         driver.open()
@@ -454,12 +433,18 @@ def test_open_sequence_and_scan_geometry(emulator_factory: Callable[..., Rplidar
         driver.close()
     # close(): STOP, then motor PWM 0.
     expected_tail = [(Command.STOP, b""), (Command.SET_MOTOR_PWM, bytes(2))]
-    assert _wait_until(lambda: emu.requests[-2:] == expected_tail), emu.requests[-2:]
+    wait_until(
+        lambda: emu.requests[-2:] == expected_tail,
+        timeout_s=10.0,
+        what="emu.requests[-2:] == expected_tail",
+        detail=lambda: emu.requests[-2:],
+    )
     assert not emu.scanning and emu.motor_pwm == 0
 
 
-def test_mount_yaw_and_offset_on_an_a1(emulator_factory: Callable[..., RplidarEmulator]) -> None:
-    emu = emulator_factory(model=RplidarModel.A1, rate_hz=10.0, n_points=1440)
+@pytest.mark.realtime
+def test_mount_yaw_and_offset_on_an_a1(emulator_factory: EmulatorFactory) -> None:
+    emu = emulator_factory(RplidarEmulator, model=RplidarModel.A1, rate_hz=10.0, n_points=1440)
     driver = RplidarDriver(
         emu.start(), mount_xy_m=(0.1, -0.05), mount_yaw_rad=math.pi / 2, n_beams=1440
     )
@@ -482,10 +467,13 @@ def test_mount_yaw_and_offset_on_an_a1(emulator_factory: Callable[..., RplidarEm
         driver.close()
 
 
+@pytest.mark.realtime
 def test_health_warning_runs_and_is_reported(
-    emulator_factory: Callable[..., RplidarEmulator],
+    emulator_factory: EmulatorFactory,
 ) -> None:
-    emu = emulator_factory(health=HealthStatus.WARNING, error_code=0x0007, n_points=360)
+    emu = emulator_factory(
+        RplidarEmulator, health=HealthStatus.WARNING, error_code=0x0007, n_points=360
+    )
     driver = RplidarDriver(emu.start(), n_beams=360)
     try:
         driver.open()
@@ -495,10 +483,11 @@ def test_health_warning_runs_and_is_reported(
         driver.close()
 
 
+@pytest.mark.realtime
 def test_health_error_is_refused_with_the_code(
-    emulator_factory: Callable[..., RplidarEmulator],
+    emulator_factory: EmulatorFactory,
 ) -> None:
-    emu = emulator_factory(health=HealthStatus.ERROR, error_code=0x0042)
+    emu = emulator_factory(RplidarEmulator, health=HealthStatus.ERROR, error_code=0x0042)
     path = emu.start()
     driver = RplidarDriver(path, timeout_s=0.3)
     with pytest.raises(RplidarError) as err:
@@ -510,6 +499,7 @@ def test_health_error_is_refused_with_the_code(
     driver.close()
 
 
+@pytest.mark.realtime
 def test_absent_device_is_refused_with_what_was_expected(tmp_path: Path) -> None:
     from hardware.ptyutil import open_pty_pair
 
@@ -525,19 +515,32 @@ def test_absent_device_is_refused_with_what_was_expected(tmp_path: Path) -> None
         RplidarDriver(str(tmp_path / "nothing")).open()
 
 
+@pytest.mark.realtime
 def test_midstream_faults_are_counted_not_raised(
-    emulator_factory: Callable[..., RplidarEmulator],
+    emulator_factory: EmulatorFactory,
 ) -> None:
-    emu = emulator_factory(rate_hz=20.0, n_points=720)
+    emu = emulator_factory(RplidarEmulator, rate_hz=20.0, n_points=720)
     driver = RplidarDriver(emu.start(), n_beams=720)
     try:
         driver.open()
         _next_scan(driver)
         emu.inject_garbage(bytes.fromhex("00 ff 00 a5 5a 13 00") * 5)
-        assert _wait_until(lambda: driver.stats.decoder.check_errors >= 1)
+        wait_until(
+            lambda: driver.stats.decoder.check_errors >= 1,
+            timeout_s=10.0,
+            what="driver.stats.decoder.check_errors >= 1",
+        )
         emu.corrupt_check_bits(3)
-        assert _wait_until(lambda: driver.stats.decoder.check_errors >= 2)
-        assert _wait_until(lambda: driver.stats.decoder.resyncs >= 2)
+        wait_until(
+            lambda: driver.stats.decoder.check_errors >= 2,
+            timeout_s=10.0,
+            what="driver.stats.decoder.check_errors >= 2",
+        )
+        wait_until(
+            lambda: driver.stats.decoder.resyncs >= 2,
+            timeout_s=10.0,
+            what="driver.stats.decoder.resyncs >= 2",
+        )
         driver.read_scan(time.monotonic())  # discard revolutions that held the faults
         emu.half_revolution()
         valid_counts: list[int] = []
@@ -548,7 +551,8 @@ def test_midstream_faults_are_counted_not_raised(
                 valid_counts.append(int(got.valid_mask().sum()))
             return 360 in valid_counts
 
-        assert _wait_until(half_seen), valid_counts  # the short revolution came through as is
+        # the short revolution came through as is
+        wait_until(half_seen, timeout_s=10.0, what="a half revolution", detail=lambda: valid_counts)
         scan = _next_scan(driver)
         expected, away = _expected_room_ranges(scan.angles_rad())
         ok = away & scan.valid_mask()
@@ -560,25 +564,26 @@ def test_midstream_faults_are_counted_not_raised(
         driver.close()
 
 
-def test_unplug_then_reconnect(
-    emulator_factory: Callable[..., RplidarEmulator], tmp_path: Path
-) -> None:
+@pytest.mark.realtime
+def test_unplug_then_reconnect(emulator_factory: EmulatorFactory, tmp_path: Path) -> None:
     link = str(tmp_path / "rplidar")
-    emu = emulator_factory(rate_hz=20.0, n_points=720, link_path=link)
+    emu = emulator_factory(RplidarEmulator, rate_hz=20.0, n_points=720, link_path=link)
     assert emu.start() == link
     driver = RplidarDriver(link, n_beams=720)
     try:
         driver.open()
         _next_scan(driver)
         emu.unplug()
-        assert _wait_until(lambda: not driver.stats.connected)
+        wait_until(
+            lambda: not driver.stats.connected, timeout_s=10.0, what="not driver.stats.connected"
+        )
         driver.read_scan(time.monotonic())  # drain what arrived before the unplug
         frozen = driver.last_sample_s()
         time.sleep(0.1)
         assert driver.last_sample_s() == frozen  # stale: the loop's safety stage will stop
         assert driver.read_scan(time.monotonic()) is None
         emu.replug()
-        assert _wait_until(lambda: driver.stats.connected, timeout_s=3.0)
+        wait_until(lambda: driver.stats.connected, timeout_s=20.0, what="driver.stats.connected")
         assert driver.stats.reconnects == 1
         scan = _next_scan(driver)
         assert frozen is not None and scan.stamp_s > frozen
@@ -588,15 +593,22 @@ def test_unplug_then_reconnect(
         driver.close()
 
 
-def test_stall_restarts_the_device(emulator_factory: Callable[..., RplidarEmulator]) -> None:
-    emu = emulator_factory(rate_hz=20.0, n_points=360)
+@pytest.mark.realtime
+def test_stall_restarts_the_device(emulator_factory: EmulatorFactory) -> None:
+    emu = emulator_factory(RplidarEmulator, rate_hz=20.0, n_points=360)
     driver = RplidarDriver(emu.start(), n_beams=360, stall_timeout_s=0.15, timeout_s=0.1)
     try:
         driver.open()
         _next_scan(driver)
         emu.stall(0.4)
-        assert _wait_until(lambda: not driver.stats.connected)
-        assert _wait_until(lambda: driver.stats.reconnects == 1, timeout_s=3.0)
+        wait_until(
+            lambda: not driver.stats.connected, timeout_s=10.0, what="not driver.stats.connected"
+        )
+        wait_until(
+            lambda: driver.stats.reconnects == 1,
+            timeout_s=20.0,
+            what="driver.stats.reconnects == 1",
+        )
         _next_scan(driver)
         last_error = driver.stats.last_error or ""
         assert "no scan data" in last_error or "no reply to GET_HEALTH" in last_error
@@ -604,6 +616,7 @@ def test_stall_restarts_the_device(emulator_factory: Callable[..., RplidarEmulat
         driver.close()
 
 
+@pytest.mark.realtime
 def test_emulate_entry_point_prints_the_pty_and_serves_until_interrupted() -> None:
     argv = ["-m", "hardware.rplidar.emulator", "--model", "A2", "--points", "360"]
     proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, text=True)

@@ -40,9 +40,9 @@ from tests.app.browser.conftest import (
     dismiss_notifications,
     open_console,
     start_console,
-    wait_until,
     watch,
 )
+from tests.waits import wait_until
 
 CLICKS = 20
 RAF_JS = """() => new Promise(done => {
@@ -116,7 +116,7 @@ def measure_clicks(page: Page, app: ConsoleApp, *, clicks: int = CLICKS) -> Clic
             hits[:] = [e for e in runner.events_since(seq) if e.text == text]
             return bool(hits)
 
-        wait_until(drained, timeout_s=10, what=f"click {k} drained")
+        wait_until(drained, timeout_s=60, what=f"click {k} drained")
         tick_mono = hits[0].mono_s
         click_ms = page.evaluate("() => window.__semg.clicks")[n_clicks]
         from_page.append((tick_mono + offset_s) * 1e3 - click_ms)

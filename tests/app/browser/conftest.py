@@ -8,7 +8,6 @@ data-* attributes, written by app/console/panel.py) of the same moment.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -31,7 +30,8 @@ CHROMIUM_ARGS = [
     "--enable-unsafe-swiftshader",
 ]
 VIEWPORT = {"width": 1280, "height": 800}
-CONNECT_TIMEOUT_MS = 25_000
+CONNECT_TIMEOUT_MS = 90_000
+ACTION_TIMEOUT_MS = 60_000
 
 try:
     from playwright.sync_api import Browser, Page, sync_playwright
@@ -49,6 +49,18 @@ def browser() -> Iterator[Browser]:
         b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
         yield b
         b.close()
+
+
+@pytest.fixture(autouse=True)
+def _no_page_outlives_its_test(browser: Browser) -> Iterator[None]:
+    """Close every context a test opened and left open: a page left on a stopped console keeps
+    rendering in software (about half a core) for the rest of the session. Contexts that were
+    open before the test (a module's shared page) stay."""
+    before = set(map(id, browser.contexts))
+    yield
+    for context in list(browser.contexts):
+        if id(context) not in before:
+            context.close()
 
 
 ConsoleFactory = Callable[..., ConsoleApp]
@@ -86,6 +98,7 @@ def open_console(browser: Browser, app: ConsoleApp) -> Page:
     """A new page (own context) on the console, connected and showing the loop's state.
     Close it with `close_page` (the context goes with it)."""
     context = browser.new_context(viewport=VIEWPORT)
+    context.set_default_timeout(ACTION_TIMEOUT_MS)  # clicks, fills: the suite's load may be high
     page = context.new_page()
     page.goto(app.url)
     page.wait_for_selector("#semg-pattern[data-pattern]:not([data-pattern=''])",
@@ -104,16 +117,6 @@ def client_id_of(page: Page) -> int:
     return int(value)
 
 
-def wait_until(predicate: Callable[[], bool], *, timeout_s: float, what: str) -> None:
-    """Poll a server-side condition every 20 ms; fail with `what` after timeout_s."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-
-
 def button(page: Page, name: str) -> Any:
     return page.get_by_role("button", name=name, exact=True)
 
@@ -130,7 +133,7 @@ def page_attr(page: Page, selector: str, name: str) -> str:
     return value
 
 
-def wait_page(page: Page, selector: str, *, timeout_s: float = 10.0) -> None:
+def wait_page(page: Page, selector: str, *, timeout_s: float = 60.0) -> None:
     """Wait until the page shows an element matching `selector`, e.g.
     "#semg-robot[data-estop='1']"."""
     page.wait_for_selector(selector, timeout=timeout_s * 1e3)

@@ -25,8 +25,8 @@ from tests.app.browser.conftest import (
     dismiss_notifications,
     open_console,
     start_console,
-    wait_until,
 )
+from tests.waits import wait_until
 
 OUT = Path(__file__).resolve().parents[3] / "static" / "console-demo.png"
 SCENARIO = "l_shape"
@@ -58,7 +58,7 @@ def capture_avoidance(
     wait_until(lambda: pattern_now(app) is pattern, timeout_s=90, what=f"pattern {pattern}")
     time.sleep(1.0)  # the costmap texture and the trails catch up
     dismiss_notifications(page)
-    page.wait_for_selector(f"#semg-pattern[data-pattern='{int(pattern)}']", timeout=10_000)
+    page.wait_for_selector(f"#semg-pattern[data-pattern='{int(pattern)}']", timeout=60_000)
     page.screenshot(path=str(out))
 
 

@@ -29,12 +29,12 @@ from tests.app.browser.conftest import (
     open_console,
     patterns_shown,
     select_option,
-    wait_until,
     watch,
 )
 from tests.app.browser.screenshot import EFFORT, SCENARIO, frame_camera
+from tests.waits import wait_until
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.realtime]
 
 L_FAR_END_X_M = 3.0
 
@@ -70,9 +70,9 @@ def test_l_shape_avoided_with_both_planners_patterns_on_the_page(
         expand_folder(page1, "Planner")
         select_option(page1, "planner", "ntbug1")
         wait_until(
-            lambda: _planner(bug1) == "ntbug1", timeout_s=10, what="NT-Bug1 chosen on the page"
+            lambda: _planner(bug1) == "ntbug1", timeout_s=60, what="NT-Bug1 chosen on the page"
         )
-        page1.wait_for_selector("#semg-planner[data-planner='ntbug1']", timeout=10_000)
+        page1.wait_for_selector("#semg-planner[data-planner='ntbug1']", timeout=60_000)
         assert _planner(bug2) == "ntbug2"  # the default
         frame_camera(bug2, center_xy_m=(2.6, 0.4), height_m=7.5)
         button(page1, "Forward").click()

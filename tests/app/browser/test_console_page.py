@@ -36,10 +36,10 @@ from tests.app.browser.conftest import (
     page_attr,
     start_console,
     wait_page,
-    wait_until,
 )
+from tests.waits import wait_until
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.realtime]
 
 EFFORT = 0.8  # v_linear about 0.14 m/s: 3 s of Forward stays well clear of the box at x 2.5 m
 
@@ -67,7 +67,7 @@ def _stall_box(page: Page, source: StallSource) -> Locator:
 def fresh(shared: ConsoleApp, driver: Page) -> ConsoleApp:
     if shared.lease.holder != client_id_of(driver):
         button(driver, "Take control").click()
-        wait_until(lambda: shared.lease.holder == client_id_of(driver), timeout_s=5, what="lease")
+        wait_until(lambda: shared.lease.holder == client_id_of(driver), timeout_s=60, what="lease")
     wait_page(driver, "#semg-lease[data-role='holder']")
     for source in StallSource:
         box = _stall_box(driver, source)
@@ -76,10 +76,10 @@ def fresh(shared: ConsoleApp, driver: Page) -> ConsoleApp:
     snap = shared.latest()
     if snap is not None and snap.record.estopped:
         button(driver, "Reset E-STOP").click()
-        wait_until(lambda: not _estopped(shared), timeout_s=5, what="e-stop reset")
+        wait_until(lambda: not _estopped(shared), timeout_s=60, what="e-stop reset")
     old = shared.runner
     button(driver, "Reset robot").click()
-    wait_until(lambda: _ticked(shared, old), timeout_s=5, what="the robot reset")
+    wait_until(lambda: _ticked(shared, old), timeout_s=60, what="the robot reset")
     wait_page(driver, "#semg-robot[data-x='0.000000'][data-command='stop']")
     return shared
 
@@ -124,7 +124,7 @@ def test_page_connects_and_shows_pattern_stiffness_and_map(fresh: ConsoleApp, dr
     # the envelope (eq 3) rises over the first second after start: wait for the steady level
     driver.wait_for_function(
         "() => Number(document.getElementById('semg-stiffness').getAttribute('data-rho')) > 0.5",
-        timeout=15_000,
+        timeout=60_000,
     )
     rho, zeta, v = driver.locator("#semg-stiffness").evaluate(  # one frame: read at once
         "e => ['data-rho', 'data-zeta', 'data-v'].map(a => Number(e.getAttribute(a)))"
@@ -175,7 +175,7 @@ def _near(rgb: np.ndarray, colour: np.ndarray, tol: int) -> int:
 def test_forward_moves_the_robot_along_plus_x(fresh: ConsoleApp, driver: Page) -> None:
     app = fresh
     button(driver, "Forward").click()
-    wait_until(lambda: _x(app) > 0.25, timeout_s=10, what="x > 0.25 m")
+    wait_until(lambda: _x(app) > 0.25, timeout_s=60, what="x > 0.25 m")
     snap = app.latest()
     assert snap is not None
     rec = snap.record
@@ -187,7 +187,7 @@ def test_forward_moves_the_robot_along_plus_x(fresh: ConsoleApp, driver: Page) -
     wait_page(driver, "#semg-robot[data-command='forward'][data-moving='1']")
     driver.wait_for_function(
         "() => Number(document.getElementById('semg-robot').getAttribute('data-x')) > 0.2",
-        timeout=10_000,
+        timeout=60_000,
     )
     x_text, tick_text = driver.locator("#semg-robot").first.evaluate(
         "e => [e.getAttribute('data-x'), e.getAttribute('data-tick')]"
@@ -210,7 +210,7 @@ def test_forward_moves_the_robot_along_plus_x(fresh: ConsoleApp, driver: Page) -
 def test_estop_stops_within_one_tick_and_reset_resumes(fresh: ConsoleApp, driver: Page) -> None:
     app = fresh
     button(driver, "Forward").click()
-    wait_until(lambda: _x(app) > 0.15, timeout_s=10, what="moving")
+    wait_until(lambda: _x(app) > 0.15, timeout_s=60, what="moving")
     button(driver, "E-STOP").click()
     wait_page(driver, "#semg-robot[data-estop='1']")
     assert "E-STOP latched" in driver.locator("#semg-robot").inner_text()
@@ -237,7 +237,7 @@ def test_estop_stops_within_one_tick_and_reset_resumes(fresh: ConsoleApp, driver
     button(driver, "Reset E-STOP").click()
     wait_page(driver, "#semg-robot[data-estop='0'][data-command='stop']")
     button(driver, "Forward").click()
-    wait_until(lambda: app.rig.true_pose().x_m > x_held + 0.1, timeout_s=10, what="resumed")
+    wait_until(lambda: app.rig.true_pose().x_m > x_held + 0.1, timeout_s=60, what="resumed")
     wait_page(driver, "#semg-robot[data-estop='0'][data-command='forward'][data-moving='1']")
 
 
@@ -268,13 +268,13 @@ def test_second_page_is_view_only_until_it_takes_control(
         )
         assert button(driver, "Forward").is_disabled()
         button(other, "Forward").click()
-        wait_until(lambda: _x(app) > 0.1, timeout_s=10, what="driven by the second page")
+        wait_until(lambda: _x(app) > 0.1, timeout_s=60, what="driven by the second page")
         events = [e.text for e in app.runner.events_since(0)]
         assert f"gesture fist (on-screen button) by client {them}" in events
     finally:
         close_page(other)
     # the holder left: nobody drives until the first page asks again
-    wait_until(lambda: app.lease.holder is None, timeout_s=10, what="the holder's disconnect")
+    wait_until(lambda: app.lease.holder is None, timeout_s=60, what="the holder's disconnect")
     button(driver, "Take control").click()
     wait_page(driver, f"#semg-lease[data-role='holder'][data-client='{me}']")
 
@@ -282,7 +282,7 @@ def test_second_page_is_view_only_until_it_takes_control(
 def test_stale_source_shows_red_and_stops_the_robot(fresh: ConsoleApp, driver: Page) -> None:
     app = fresh
     button(driver, "Forward").click()
-    wait_until(lambda: _x(app) > 0.15, timeout_s=10, what="moving")
+    wait_until(lambda: _x(app) > 0.15, timeout_s=60, what="moving")
     _stall_box(driver, StallSource.LIDAR).check()
     wait_page(driver, "#semg-health-lidar[data-stale='1']")
     # read in one go: the panel replaces the table at every UI frame
@@ -309,7 +309,7 @@ def test_stale_source_shows_red_and_stops_the_robot(fresh: ConsoleApp, driver: P
     # the source comes back: green again and the robot drives on
     _stall_box(driver, StallSource.LIDAR).uncheck()
     wait_page(driver, "#semg-health-lidar[data-stale='0']")
-    wait_until(lambda: app.rig.true_pose().x_m > x_held + 0.05, timeout_s=10, what="driving on")
+    wait_until(lambda: app.rig.true_pose().x_m > x_held + 0.05, timeout_s=60, what="driving on")
 
 
 def _first_stale_t(runner: LoopRunner) -> float:

@@ -36,13 +36,13 @@ from tests.app.browser.conftest import (
     open_console,
     page_attr,
     wait_page,
-    wait_until,
 )
 from tests.app.test_console_ros2 import CliTwin
 from tests.hardware.ros2_support import fresh_domain, spy
 from tests.net import free_port, require_private_network
+from tests.waits import wait_until
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.realtime]
 
 
 @pytest.fixture
@@ -77,8 +77,8 @@ def test_the_page_shows_the_twins_world_and_forward_drives_it(
     page = open_console(browser, app)
     try:
         dismiss_notifications(page)
-        wait_page(page, "#semg-health-lidar[data-stale='0']", timeout_s=30.0)
-        wait_page(page, "#semg-health-base[data-stale='0']", timeout_s=30.0)
+        wait_page(page, "#semg-health-lidar[data-stale='0']", timeout_s=60)
+        wait_page(page, "#semg-health-base[data-stale='0']", timeout_s=60)
         lidar = page.locator("#semg-health-lidar")
         assert lidar.get_attribute("data-name") == "ros2:/scan"
         assert lidar.locator("td").nth(1).inner_text() == "ros2:/scan"
@@ -89,7 +89,7 @@ def test_the_page_shows_the_twins_world_and_forward_drives_it(
         page.wait_for_function(
             "() => / of \\d+ used/.test(document.getElementById('semg-health-lidar')"
             ".getAttribute('data-detail'))",
-            timeout=10_000,
+            timeout=60_000,
         )
         detail = page.locator("#semg-health-lidar-detail").inner_text()
         assert " used" in detail and "refused" not in detail
@@ -112,7 +112,7 @@ def test_the_page_shows_the_twins_world_and_forward_drives_it(
         # Forward (the page's button) drives the twin's robot along +x.
         wait_until(
             lambda: (s := app.latest()) is not None and s.record.stop_reasons is StopReason.NONE,
-            timeout_s=10,
+            timeout_s=60,
             what="every source fresh",
         )
         x0 = float(page_attr(page, "#semg-robot", "data-x"))
@@ -120,7 +120,7 @@ def test_the_page_shows_the_twins_world_and_forward_drives_it(
         page.wait_for_function(
             f"() => Number(document.getElementById('semg-robot').getAttribute('data-x')) > "
             f"{x0 + 0.2}",
-            timeout=20_000,
+            timeout=60_000,
         )
         assert page_attr(page, "#semg-robot", "data-command") == "forward"
         assert abs(float(page_attr(page, "#semg-robot", "data-y"))) < 0.02

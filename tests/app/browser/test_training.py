@@ -21,10 +21,10 @@ from tests.app.browser.conftest import (
     page_attr,
     select_option,
     wait_page,
-    wait_until,
 )
+from tests.waits import wait_until
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.realtime]
 
 PROMPTS_JS = """() => {
   window.__prompts = [];
@@ -69,7 +69,7 @@ def test_train_in_the_browser_then_fist_drives_forward_from_the_classifier(
             (panel.classes.value, panel.hold.value, panel.reps.value, panel.prepare.value)
             == ("rest, fist, wave_in", 1.5, 2, 0.5)
         ),
-        timeout_s=5.0,
+        timeout_s=60,
         what="the training settings to reach the server",
     )
     page.evaluate(PROMPTS_JS)
@@ -103,13 +103,13 @@ def test_train_in_the_browser_then_fist_drives_forward_from_the_classifier(
     x0 = snap.record.pose.x_m
 
     select_option(page, "demo arm performs", "fist")
-    wait_page(page, "#semg-gesture[data-gesture='fist'][data-origin='classifier']", timeout_s=10)
+    wait_page(page, "#semg-gesture[data-gesture='fist'][data-origin='classifier']", timeout_s=60)
 
     def moved() -> bool:
         s = app.latest()
         return s is not None and s.record.pose.x_m - x0 > 0.05
 
-    wait_until(moved, timeout_s=10.0, what="the robot to move forward")
+    wait_until(moved, timeout_s=60, what="the robot to move forward")
     rec = app.latest().record  # type: ignore[union-attr]
     assert rec.command is Command.FORWARD
     assert rec.last_gesture_origin is GestureOrigin.CLASSIFIER
