@@ -6,6 +6,9 @@ around a twin) stay in that file; what several files need is here, once.
 
 from __future__ import annotations
 
+from app.config import Config
+from app.scenario import load_scenario
+from app.simrig import SimRig, build_sim_rig
 from core.types import Gesture, GestureEvent, GestureOrigin
 
 
@@ -47,3 +50,17 @@ class OneGesture:
         due = [e for e in self.pending if e.stamp_s <= now_s]
         self.pending = [e for e in self.pending if e.stamp_s > now_s]
         return due
+
+
+def open_world_rig(config: Config, *, epoch_s: float) -> SimRig:
+    """The simulator's laser and base in the `open` scenario (seed 0, no scripted operator, no
+    simulated arm), on a clock that starts at epoch_s: the robot a test of a real EMG or gesture
+    source drives (the source under test is the loop's, the rig only closes the loop)."""
+    return build_sim_rig(
+        load_scenario("open"),
+        seed=0,
+        config=config,
+        autoplay=False,
+        epoch_s=epoch_s,
+        gesture_arm=False,
+    )

@@ -21,20 +21,12 @@ from app.devices import (
     open_devices,
     parse_device,
 )
-from app.errors import UserError
 from core.kinematics import MecanumGeometry
 from hardware.myo.driver import MyoDriver, MyoRole
 from hardware.roboclaw.driver import RoboClawBase
 from hardware.rplidar.driver import RplidarDriver
 from hardware.rplidar.emulator import RplidarEmulator
-
-
-def _refusal(fn: object, *args: object, **kwargs: object) -> str:
-    with pytest.raises(UserError) as info:
-        fn(*args, **kwargs)  # type: ignore[operator]
-    text = str(info.value)
-    assert "\n" not in text and text.strip() == text and text
-    return text
+from tests.refusals import one_line_refusal
 
 
 @pytest.fixture
@@ -87,17 +79,17 @@ def test_parse_sim_and_driver_port() -> None:
     ],
 )
 def test_parse_refusals_are_one_line(role: DeviceRole, text: str, expected: str) -> None:
-    assert _refusal(parse_device, role, text) == expected
+    assert one_line_refusal(parse_device, role, text) == expected
 
 
 def test_selection_role_mismatch_and_lidar_base_pairing() -> None:
     lidar = DeviceSpec(DeviceRole.LIDAR, "rplidar", "/dev/ttyUSB0")
-    text = _refusal(DeviceSelection, emg=lidar)
+    text = one_line_refusal(DeviceSelection, emg=lidar)
     assert text == "--emg: got a lidar device (rplidar:/dev/ttyUSB0)"
-    text = _refusal(DeviceSelection.parse, lidar="rplidar:/dev/ttyUSB0")
+    text = one_line_refusal(DeviceSelection.parse, lidar="rplidar:/dev/ttyUSB0")
     assert text.startswith("--lidar rplidar:/dev/ttyUSB0 with a simulated base:")
     assert text.endswith("give --base too")
-    text = _refusal(DeviceSelection.parse, base="roboclaw:/dev/ttyACM2")
+    text = one_line_refusal(DeviceSelection.parse, base="roboclaw:/dev/ttyACM2")
     assert text.startswith("--base roboclaw:/dev/ttyACM2 with a simulated lidar:")
     # Operator-side mixing is allowed; so is everything real or everything simulated.
     mixed = DeviceSelection.parse(emg="myo:/dev/ttyACM0")
@@ -109,12 +101,15 @@ def test_selection_role_mismatch_and_lidar_base_pairing() -> None:
 
 def test_missing_port_is_refused_naming_device_and_port(tmp_path: object) -> None:
     spec = parse_device(DeviceRole.LIDAR, "rplidar:/dev/does-not-exist-42")
-    assert _refusal(check_port, spec) == "lidar: rplidar port /dev/does-not-exist-42 does not exist"
+    assert (
+        one_line_refusal(check_port, spec)
+        == "lidar: rplidar port /dev/does-not-exist-42 does not exist"
+    )
     check_port(parse_device(DeviceRole.BASE, "roboclaw:loop://"))  # pyserial URLs are not files
     specs = DeviceSelection.parse(
         emg="myo:/dev/does-not-exist-43", lidar="rplidar:/dev/null", base="roboclaw:/dev/null"
     ).specs()
-    text = _refusal(
+    text = one_line_refusal(
         build_devices,
         specs,
         hardware=HardwareParams(),
@@ -175,7 +170,7 @@ def test_open_failure_is_one_line_and_closes_what_was_opened(silent_pty: str) ->
         devices = build_devices(
             specs, hardware=HardwareParams(), geometry=MecanumGeometry(), clock=LateClock()
         )
-        text = _refusal(open_devices, devices)
+        text = one_line_refusal(open_devices, devices)
         assert text.startswith(f"roboclaw:{silent_pty}: no reply from RoboClaw at address 0x80 on ")
         assert silent_pty in text.split(": ", 1)[1]
         # The lidar had been opened first (roles in order) and was closed again: STOP was its

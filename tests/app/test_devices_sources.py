@@ -33,7 +33,6 @@ from app.devices import (
     health_details,
     parse_device,
 )
-from app.errors import UserError
 from core.emg_stream import EmgUnits
 from core.gestures import GestureParams
 from core.kinematics import MecanumGeometry
@@ -50,16 +49,8 @@ from hardware.ros2.devices import Ros2Params
 from hardware.ros2.driver import CmdVelType, Ros2Base, Ros2ScanSource
 from hardware.ros2.participant import EndpointInfo, GraphSnapshot, ParticipantInfo
 from tests.net import free_port
+from tests.refusals import one_line_refusal
 from tests.waits import wait_until
-
-
-def _refusal(fn: object, *args: object, **kwargs: object) -> str:
-    with pytest.raises(UserError) as info:
-        fn(*args, **kwargs)  # type: ignore[operator]
-    text = str(info.value)
-    assert "\n" not in text and text.strip() == text and text
-    return text
-
 
 # ---- specs ------------------------------------------------------------------------------------
 
@@ -116,7 +107,7 @@ def test_network_drivers_take_an_optional_query_or_topic() -> None:
     ],
 )
 def test_bad_specs_are_one_line(role: DeviceRole, text: str, expected: str) -> None:
-    assert _refusal(parse_device, role, text) == expected
+    assert one_line_refusal(parse_device, role, text) == expected
 
 
 # ---- building (nothing opened) -----------------------------------------------------------------
@@ -205,7 +196,7 @@ def test_ros2_and_cyton_settings_in_the_config(tmp_path: Path) -> None:
         ("[hardware]\nros2 = 3\n", "hardware.ros2: expected a table, got 3"),
     ):
         path.write_text(text)
-        msg = _refusal(load_config, path)
+        msg = one_line_refusal(load_config, path)
         assert msg.startswith(f"{path}: {expected}"), msg
     for f in dataclasses.fields(Ros2Params):  # one declaration each (core.params)
         spec = spec_of(Ros2Params, f.name)
@@ -285,7 +276,7 @@ def test_cyton_in_volts_is_refused_by_a_counts_calibration_and_its_port_closed()
     path = emulator.start()
     try:
         app = console_app(build_parser().parse_args(["console", "--emg", f"cyton:{path}"]))
-        msg = _refusal(app.start)
+        msg = one_line_refusal(app.start)
         assert msg.startswith(f"--emg cyton:{path}: ") and "V" in msg and "counts" in msg, msg
         # the driver had started the board (b) and was closed on the refusal (s)
         wait_until(lambda: not emulator.streaming, timeout_s=20.0, what="the board stopped")

@@ -29,6 +29,7 @@ from hardware.cyton.emulator import (
 )
 from hardware.device import Backoff
 from hardware.ptyutil import open_pty_pair
+from tests.fakes import open_world_rig
 from tests.shared_data import DATA_DIR
 from tests.waits import wait_until
 
@@ -281,8 +282,6 @@ def test_loop_refuses_volts_with_a_counts_calibration_and_calibrates_in_volts() 
     from app.config import Config
     from app.errors import UserError
     from app.loop import CalibrateStiffness, ControlLoop
-    from app.scenario import load_scenario
-    from app.simrig import build_sim_rig
     from core.emg_stream import EmgUnits
 
     rest = np.loadtxt(
@@ -298,14 +297,7 @@ def test_loop_refuses_volts_with_a_counts_calibration_and_calibrates_in_volts() 
         driver.open()
         config = Config()
         t0 = time.monotonic()
-        rig = build_sim_rig(
-            load_scenario("open"),
-            seed=0,
-            config=config,
-            autoplay=False,
-            epoch_s=t0,
-            gesture_arm=False,
-        )
+        rig = open_world_rig(config, epoch_s=t0)
         with pytest.raises(UserError) as err:
             ControlLoop(config, emg=driver, gestures=[], scans=rig.scans, base=rig.base)
         msg = str(err.value)

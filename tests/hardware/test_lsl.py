@@ -13,8 +13,6 @@ import pytest
 
 from app.config import Config
 from app.loop import ControlLoop, GestureAction
-from app.scenario import load_scenario
-from app.simrig import build_sim_rig
 from core.emg import StiffnessEstimator, StiffnessParams, stiffness_batch
 from core.emg_stream import EmgUnits
 from core.safety import StopReason
@@ -24,6 +22,7 @@ from hardware.emulation import LoopingSamples
 from hardware.lsl.emulator import LslEmgOutlet, SimArm, resample
 from hardware.lsl.inlet import LslEmgSource
 from hardware.lsl.streams import LslError, list_streams, lsl_predicate
+from tests.fakes import open_world_rig
 from tests.net import require_private_network
 from tests.waits import wait_until
 
@@ -220,9 +219,7 @@ def test_killed_outlet_is_a_gap_of_its_length_and_the_loop_stops_on_stale_emg() 
     src.open()
     config = Config()
     t0 = time.monotonic()
-    rig = build_sim_rig(
-        load_scenario("open"), seed=0, config=config, autoplay=False, epoch_s=t0, gesture_arm=False
-    )
+    rig = open_world_rig(config, epoch_s=t0)
     loop = ControlLoop(config, emg=src, gestures=[], scans=rig.scans, base=rig.base)
     assert loop.stiffness.params.window_n == 250  # 0.25 s at the stream's 1,000 Hz
     phases: dict[str, list[tuple[float, bool, float]]] = {

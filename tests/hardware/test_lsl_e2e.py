@@ -16,14 +16,13 @@ import app.cli
 from app.config import Config
 from app.gesture_models import load_model
 from app.loop import ControlLoop, GestureSourceMode, SetGestureSource
-from app.scenario import load_scenario
-from app.simrig import build_sim_rig
 from core.emg import StiffnessEstimator, StiffnessParams
 from core.types import Gesture, GestureOrigin
 from hardware.emulation import LoopingSamples
 from hardware.lsl.emulator import LslEmgOutlet
 from hardware.lsl.gestures import lsl_classifier_source
 from hardware.lsl.inlet import LslEmgSource
+from tests.fakes import open_world_rig
 from tests.net import require_private_network
 from tests.shared_data import DATA_DIR
 
@@ -83,14 +82,7 @@ def test_recorded_arm_over_lsl_drives_the_loop(
         gestures.open()  # joins a moment later (it misses the start of the first rest)
         gestures.set_model(model, post=config.gestures.post())
         t0 = time.monotonic()
-        rig = build_sim_rig(
-            load_scenario("open"),
-            seed=0,
-            config=config,
-            autoplay=False,
-            epoch_s=t0,
-            gesture_arm=False,
-        )
+        rig = open_world_rig(config, epoch_s=t0)
         loop = ControlLoop(config, emg=emg, gestures=[gestures], scans=rig.scans, base=rig.base)
         loop.post(SetGestureSource(GestureSourceMode.CLASSIFIER))
         accepted: list[Gesture] = []

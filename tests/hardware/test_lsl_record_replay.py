@@ -17,13 +17,12 @@ from app.recording.codec import emg_stream_to_dict
 from app.recording.reader import Recording
 from app.recording.writer import McapRecorder
 from app.replay import replay_recording
-from app.scenario import load_scenario
-from app.simrig import build_sim_rig
 from core.emg_stream import EmgUnits
 from core.types import Gesture
 from hardware.emulation import LoopingSamples
 from hardware.lsl.emulator import LslEmgOutlet
 from hardware.lsl.inlet import LslEmgSource
+from tests.fakes import open_world_rig
 from tests.net import require_private_network
 
 pytestmark = pytest.mark.realtime
@@ -59,14 +58,7 @@ def test_lsl_session_records_raw_emg_and_replays_tick_for_tick(tmp_path: Path) -
     try:
         src.open()
         t0 = time.monotonic()
-        rig = build_sim_rig(
-            load_scenario("open"),
-            seed=0,
-            config=config,
-            autoplay=False,
-            epoch_s=t0,
-            gesture_arm=False,
-        )
+        rig = open_world_rig(config, epoch_s=t0)
         loop = ControlLoop(config, emg=src, gestures=[], scans=rig.scans, base=rig.base)
         assert loop.stiffness.params.window_n == 250
         recorder = McapRecorder(path)

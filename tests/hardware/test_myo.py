@@ -6,12 +6,9 @@ from __future__ import annotations
 
 import itertools
 import random
-import signal
-import subprocess
-import sys
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +29,8 @@ from hardware.myo.driver import (
     MyoRole,
 )
 from hardware.myo.emulator import CsvEmgProvider, MyoEmulator, ScheduledPose, parse_pose_script
+from tests.hardware.conftest import EmulatorFactory
+from tests.hardware.processes import emulator_process
 from tests.shared_data import DATA_DIR
 from tests.waits import wait_until
 
@@ -492,18 +491,18 @@ def counting_rows(n: int) -> np.ndarray:
 
 
 @pytest.fixture
-def emulators():
-    started: list[MyoEmulator] = []
+def emulators(
+    emulator_factory: EmulatorFactory,
+) -> Iterator[tuple[EmulatorFactory, list[MyoDriver]]]:
+    """The emulator factory and the drivers `_start` made, closed before the emulators stop."""
     drivers: list[MyoDriver] = []
-    yield started, drivers
+    yield emulator_factory, drivers
     for d in drivers:
         d.close()
-    for e in started:
-        e.stop()
 
 
 def _start(
-    emulators: tuple[list[MyoEmulator], list[MyoDriver]],
+    emulators: tuple[EmulatorFactory, list[MyoDriver]],
     provider,
     *,
     role: MyoRole = MyoRole.BOTH,
@@ -512,13 +511,21 @@ def _start(
     poses: tuple[tuple[float, myohw.MyoPose], ...] = (),
     link: Path | None = None,
 ) -> tuple[MyoEmulator, MyoDriver]:
-    started, drivers = emulators
-    emu = MyoEmulator(provider, mac=mac, pose_script=poses)
+    make, drivers = emulators
+    emu = make(MyoEmulator, emg_provider=provider, mac=mac, pose_script=poses)
     path = emu.start(link)
-    started.append(emu)
     drv = MyoDriver(path, mac=driver_mac, role=role, timeout_s=1.0)
     drivers.append(drv)
     return emu, drv
+
+
+def _await_notifications(drv: MyoDriver, n: int) -> None:
+    """Wait (10 s at most) until the driver has decoded n EMG notifications in all."""
+    wait_until(
+        lambda: drv.stats().notifications >= n,
+        timeout_s=10.0,
+        what=f"drv.stats().notifications >= {n}",
+    )
 
 
 @pytest.mark.realtime
@@ -589,18 +596,10 @@ def test_vibrate_reaches_the_armband(emulators) -> None:
 def test_garbage_on_the_line_is_counted_and_loses_nothing(emulators) -> None:
     emu, drv = _start(emulators, counting_provider())
     drv.open()
-    wait_until(
-        lambda: drv.stats().notifications >= 10,
-        timeout_s=10.0,
-        what="drv.stats().notifications >= 10",
-    )
+    _await_notifications(drv, 10)
     garbage = bytes(range(0x78, 0x80)) * 4  # technology bits set: never a header
     emu.inject_garbage(garbage)
-    wait_until(
-        lambda: drv.stats().notifications >= 40,
-        timeout_s=10.0,
-        what="drv.stats().notifications >= 40",
-    )
+    _await_notifications(drv, 40)
     chunk = drv.read_emg(time.monotonic())
     np.testing.assert_array_equal(chunk.samples, counting_rows(len(chunk)))
     stats = drv.stats()
@@ -612,17 +611,9 @@ def test_garbage_on_the_line_is_counted_and_loses_nothing(emulators) -> None:
 def test_drop_accounting_detects_injected_drops(emulators) -> None:
     emu, drv = _start(emulators, counting_provider())
     drv.open()
-    wait_until(
-        lambda: drv.stats().notifications >= 20,
-        timeout_s=10.0,
-        what="drv.stats().notifications >= 20",
-    )
+    _await_notifications(drv, 20)
     emu.drop_notifications(1)
-    wait_until(
-        lambda: drv.stats().notifications >= 50,
-        timeout_s=10.0,
-        what="drv.stats().notifications >= 50",
-    )
+    _await_notifications(drv, 50)
     emu.drop_notifications(6)  # a whole round of the four characteristics, and two more
     wait_until(
         lambda: drv.stats().lost_notifications >= 7,
@@ -644,11 +635,7 @@ def test_drop_accounting_detects_injected_drops(emulators) -> None:
 def test_out_of_range_goes_stale_then_reconnects(emulators) -> None:
     emu, drv = _start(emulators, counting_provider())
     drv.open()
-    wait_until(
-        lambda: drv.stats().notifications >= 10,
-        timeout_s=10.0,
-        what="drv.stats().notifications >= 10",
-    )
+    _await_notifications(drv, 10)
     emu.go_out_of_range(60.0)
     wait_until(
         lambda: drv.state is LinkState.RECONNECTING,
@@ -672,11 +659,7 @@ def test_out_of_range_goes_stale_then_reconnects(emulators) -> None:
         what="drv.state is LinkState.STREAMING",
     )
     n_before = drv.stats().notifications
-    wait_until(
-        lambda: drv.stats().notifications >= n_before + 10,
-        timeout_s=10.0,
-        what="drv.stats().notifications >= n_before + 10",
-    )
+    _await_notifications(drv, n_before + 10)
     stats = drv.stats()
     assert stats.reconnects == 1 and emu.connections == 2
     assert (drv.last_sample_s() or 0.0) > stale_since
@@ -688,22 +671,14 @@ def test_a_silent_stall_is_treated_as_a_lost_link(emulators) -> None:
     emu, drv = _start(emulators, counting_provider())
     drv.stall_timeout_s = 0.3
     drv.open()
-    wait_until(
-        lambda: drv.stats().notifications >= 10,
-        timeout_s=10.0,
-        what="drv.stats().notifications >= 10",
-    )
+    _await_notifications(drv, 10)
     emu.stall(60.0)  # connected, but no EMG any more
     wait_until(
         lambda: drv.stats().reconnects == 1, timeout_s=10.0, what="drv.stats().reconnects == 1"
     )
     assert "sent no EMG for 0.3 s" in (drv.stats().last_error or "")
     n_before = drv.stats().notifications
-    wait_until(
-        lambda: drv.stats().notifications >= n_before + 10,
-        timeout_s=10.0,
-        what="drv.stats().notifications >= n_before + 10",
-    )
+    _await_notifications(drv, n_before + 10)
     assert emu.connections == 2
 
 
@@ -713,11 +688,7 @@ def test_unplug_then_replug_reconnects(emulators, tmp_path: Path) -> None:
     emu, drv = _start(emulators, counting_provider(), link=link)
     assert drv.port_url == str(link)
     drv.open()
-    wait_until(
-        lambda: drv.stats().notifications >= 10,
-        timeout_s=10.0,
-        what="drv.stats().notifications >= 10",
-    )
+    _await_notifications(drv, 10)
     emu.unplug()
     wait_until(
         lambda: drv.state is LinkState.RECONNECTING,
@@ -736,11 +707,7 @@ def test_unplug_then_replug_reconnects(emulators, tmp_path: Path) -> None:
         what="drv.state is LinkState.STREAMING",
     )
     n_before = drv.stats().notifications
-    wait_until(
-        lambda: drv.stats().notifications >= n_before + 10,
-        timeout_s=10.0,
-        what="drv.stats().notifications >= n_before + 10",
-    )
+    _await_notifications(drv, n_before + 10)
     assert drv.stats().reconnects == 1
 
 
@@ -817,16 +784,9 @@ def test_emulator_validates_its_csv(tmp_path: Path) -> None:
 @pytest.mark.realtime
 @needs_data
 def test_emulate_command_prints_the_pty_and_serves_until_interrupted() -> None:
-    argv = ["-m", "hardware.myo.emulator", "--csv", str(STREAM_CSV), "--poses", "0.05:wave_in"]
-    proc = subprocess.Popen(
-        [sys.executable, *argv],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        assert proc.stdout is not None
-        path = proc.stdout.readline().strip()
-        assert path.startswith("/dev/")
+    with emulator_process(
+        "hardware.myo.emulator", "--csv", str(STREAM_CSV), "--poses", "0.05:wave_in"
+    ) as path:
         drv = MyoDriver(path, timeout_s=2.0)
         drv.open()
         try:
@@ -842,9 +802,3 @@ def test_emulate_command_prints_the_pty_and_serves_until_interrupted() -> None:
             )
         finally:
             drv.close()
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=5.0) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()

@@ -7,10 +7,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
-import signal
 import struct
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -58,6 +55,7 @@ from hardware.roboclaw.driver import (
 from hardware.roboclaw.emulator import RoboClawEmulator
 from tests.fakes import ManualClock
 from tests.hardware.conftest import EmulatorFactory
+from tests.hardware.processes import emulator_process
 from tests.waits import wait_until
 
 
@@ -689,12 +687,7 @@ def test_emulator_ignores_bad_crc_like_the_real_one(
 
 @pytest.mark.realtime
 def test_emulate_entry_point_prints_the_pty_and_serves_until_interrupted() -> None:
-    argv = ["-m", "hardware.roboclaw.emulator", "--addresses", "0x82,0x83"]
-    proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout is not None
-        path = proc.stdout.readline().strip()
-        assert path.startswith("/dev/")
+    with emulator_process("hardware.roboclaw.emulator", "--addresses", "0x82,0x83") as path:
         base = RoboClawBase(
             path, front_address=0x82, rear_address=0x83, geometry=GEOMETRY, reply_timeout_s=0.5
         )
@@ -715,9 +708,3 @@ def test_emulate_entry_point_prints_the_pty_and_serves_until_interrupted() -> No
             assert v_mps * (t2 - t1) - 3e-4 <= odom.pose.x_m <= v_mps * (t3 - t0) + 3e-4
         finally:
             base.close()
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=5.0) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()

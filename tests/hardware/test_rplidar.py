@@ -6,9 +6,6 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -47,6 +44,7 @@ from hardware.rplidar.codec import (
 from hardware.rplidar.driver import MotorControl, RplidarDriver, RplidarError, revolution_to_scan
 from hardware.rplidar.emulator import RoomWorld, RplidarEmulator
 from tests.hardware.conftest import EmulatorFactory
+from tests.hardware.processes import emulator_process
 from tests.waits import wait_until
 
 Q6_RAD = math.pi / 180.0 / 64.0
@@ -618,12 +616,7 @@ def test_stall_restarts_the_device(emulator_factory: EmulatorFactory) -> None:
 
 @pytest.mark.realtime
 def test_emulate_entry_point_prints_the_pty_and_serves_until_interrupted() -> None:
-    argv = ["-m", "hardware.rplidar.emulator", "--model", "A2", "--points", "360"]
-    proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout is not None
-        path = proc.stdout.readline().strip()
-        assert path.startswith("/dev/")
+    with emulator_process("hardware.rplidar.emulator", "--model", "A2", "--points", "360") as path:
         driver = RplidarDriver(path, motor=MotorControl.PWM, n_beams=360)
         driver.open()
         try:
@@ -633,9 +626,3 @@ def test_emulate_entry_point_prints_the_pty_and_serves_until_interrupted() -> No
             assert scan.ranges_m[180] == pytest.approx(1.5, abs=3e-4)  # bearing 0: the box
         finally:
             driver.close()
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=5.0) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
