@@ -14,11 +14,7 @@ as the last command the robot hears.
 from __future__ import annotations
 
 import itertools
-import json
 import math
-import os
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -40,7 +36,7 @@ from core.safety import StopReason
 from core.types import Twist2D
 from hardware.ros2 import codec, msgs, names
 from hardware.ros2.participant import Ros2Participant
-from tests.hardware.ros2_support import Spy, fresh_domain, spy
+from tests.hardware.ros2_support import Spy, TwinProcess, fresh_domain, spy
 from tests.net import free_port, require_private_network
 from tests.waits import wait_until
 
@@ -48,37 +44,6 @@ pytestmark = pytest.mark.realtime
 
 ROOT = Path(__file__).resolve().parents[2]
 CLIENT = 1
-
-
-class CliTwin:
-    """`semg emulate ros2 ...` (the real command line) in its own process."""
-
-    def __init__(self, *args: str) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "app", "emulate", "ros2", *args],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        assert self.proc.stdout is not None
-        self.banner = self.proc.stdout.readline()
-        assert "semg emulate ros2" in self.banner, self.banner + self.proc.stderr.read()  # type: ignore[union-attr]
-
-    def terminate(self) -> dict[str, Any]:
-        """SIGTERM, as Ctrl-C's cousin: the twin's JSON summary."""
-        self.proc.terminate()
-        out, err = self.proc.communicate(timeout=20)
-        lines = [line for line in out.splitlines() if line.startswith("{")]
-        assert lines, out + err
-        result: dict[str, Any] = json.loads(lines[-1])
-        return result
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
 
 
 class Ticks:
@@ -142,7 +107,7 @@ def test_console_drives_the_l_over_dds_and_shows_its_state_on_the_domain(
     patterns = spy(listener, "/semg/pattern", msgs.UInt8)
     diagnostics = spy(listener, "/diagnostics", msgs.DiagnosticArray)
     wall_start = time.time()
-    twin = CliTwin("--scenario", "l_shape", "--domain", str(domain))
+    twin = TwinProcess("--scenario", "l_shape", "--domain", str(domain), cli=True).start()
     argv = ["console", "--lidar", "ros2", "--base", "ros2", "--ros2-domain", str(domain)]
     argv += ["--port", str(free_port()), "--scenario", "l_shape", "--record", str(tmp_path)]
     app = console_app(build_parser().parse_args(argv))
@@ -223,6 +188,7 @@ def test_console_drives_the_l_over_dds_and_shows_its_state_on_the_domain(
     finally:
         if not stopped:
             app.stop()
+        assert twin.proc is not None
         summary = twin.terminate() if twin.proc.poll() is None else None
         twin.kill()
     wall_end = time.time()

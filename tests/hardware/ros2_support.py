@@ -70,16 +70,18 @@ def spy(
 
 
 class TwinProcess:
-    """`python -m app.ros2_twin` in its own process (its own DDS participant)."""
+    """The ROS 2 twin in its own process (its own DDS participant): `python -m app.ros2_twin
+    ARGS`, or with cli=True the user's command, `semg emulate ros2 ARGS` (`python -m app`)."""
 
-    def __init__(self, *args: str) -> None:
+    def __init__(self, *args: str, cli: bool = False) -> None:
+        self.command = ["app", "emulate", "ros2"] if cli else ["app.ros2_twin"]
         self.args = args
         self.proc: subprocess.Popen[str] | None = None
         self.banner = ""
 
     def start(self) -> TwinProcess:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "app.ros2_twin", *self.args],
+            [sys.executable, "-m", *self.command, *self.args],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -92,8 +94,8 @@ class TwinProcess:
         return self
 
     def kill(self) -> None:
-        """SIGKILL: the robot's driver process dies without a word."""
-        if self.proc is not None:
+        """SIGKILL: the robot's driver process dies without a word (nothing if it has ended)."""
+        if self.proc is not None and self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait(timeout=10)
 
@@ -111,5 +113,4 @@ class TwinProcess:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.kill()
+        self.kill()
