@@ -8,14 +8,20 @@ data-* attributes, written by app/console/panel.py) of the same moment.
 
 from __future__ import annotations
 
+import io
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
+from PIL import Image
 
 from app.config import Config
+from app.console import draw
+from app.console import scene as console_scene
 from app.console.app import ConsoleApp, ConsoleOptions
+from core.costmap import Cost
 from tests.net import free_port
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -194,3 +200,18 @@ def map_png(page: Page) -> bytes:
     right = box["x"] - 16.0  # the panel's frame lies just left of its content
     clip = {"x": 0.0, "y": 0.0, "width": right, "height": float(VIEWPORT["height"])}
     return page.screenshot(clip=clip)
+
+
+def map_layer_pixels(page: Page, *, tolerance: int = 40) -> dict[str, int]:
+    """How many pixels of the map (`map_png`) show each layer's colour (within `tolerance` in
+    every channel): the costmap's inscribed cells, the laser points, the robot's footprint."""
+    rgb = np.asarray(Image.open(io.BytesIO(map_png(page))).convert("RGB")).astype(np.int16)
+    colours = {
+        "inscribed cells": draw.costmap_lut()[Cost.INSCRIBED_INFLATED_OBSTACLE, :3],
+        "laser points": np.array(console_scene.COLOUR_SCAN),
+        "robot footprint": np.array(console_scene.COLOUR_ROBOT),
+    }
+    return {
+        name: int(np.all(np.abs(rgb - colour) <= tolerance, axis=-1).sum())
+        for name, colour in colours.items()
+    }

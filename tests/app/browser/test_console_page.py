@@ -7,22 +7,18 @@ released and the robot is back at the scenario's start (the "Reset robot" button
 
 from __future__ import annotations
 
-import io
 import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from PIL import Image
 from playwright.sync_api import Locator
 
-from app.console import draw, panel
-from app.console import scene as console_scene
+from app.console import panel
 from app.console.actions import StallSource
 from app.console.app import ConsoleApp
 from app.console.runner import LoopRunner
 from core.command import Command
-from core.costmap import Cost
 from core.safety import StopReason
 from tests.app.browser.conftest import (
     Browser,
@@ -31,7 +27,7 @@ from tests.app.browser.conftest import (
     client_id_of,
     close_page,
     dismiss_notifications,
-    map_png,
+    map_layer_pixels,
     open_console,
     page_attr,
     start_console,
@@ -157,19 +153,8 @@ def test_page_connects_and_shows_pattern_stiffness_and_map(fresh: ConsoleApp, dr
 
     # The map: the costmap's inscribed cells, the laser points and the robot footprint are drawn.
     time.sleep(1.0)  # the costmap texture decodes after it arrives
-    rgb = np.asarray(Image.open(io.BytesIO(map_png(driver))).convert("RGB")).astype(np.int16)
-    inscribed = draw.costmap_lut()[Cost.INSCRIBED_INFLATED_OBSTACLE, :3]
-    counts = {
-        "inscribed cells": _near(rgb, inscribed, 40),
-        "laser points": _near(rgb, np.array(console_scene.COLOUR_SCAN), 40),
-        "robot footprint": _near(rgb, np.array(console_scene.COLOUR_ROBOT), 40),
-    }
+    counts = map_layer_pixels(driver)
     assert min(counts.values()) >= 30, counts
-
-
-def _near(rgb: np.ndarray, colour: np.ndarray, tol: int) -> int:
-    """Pixels within `tol` of `colour` in every channel."""
-    return int(np.all(np.abs(rgb - colour) <= tol, axis=-1).sum())
 
 
 def test_forward_moves_the_robot_along_plus_x(fresh: ConsoleApp, driver: Page) -> None:

@@ -9,20 +9,15 @@ moves the robot the twin simulates (its odometry on the page, its ground truth f
 
 from __future__ import annotations
 
-import io
 import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from app.cli import build_parser
 from app.cli.console import console_app
-from app.console import draw
-from app.console import scene as console_scene
 from app.console.app import ConsoleApp
-from core.costmap import Cost
 from core.safety import StopReason
 from hardware.ros2 import msgs, names
 from hardware.ros2.codec import twist_from_msg
@@ -32,13 +27,12 @@ from tests.app.browser.conftest import (
     button,
     close_page,
     dismiss_notifications,
-    map_png,
+    map_layer_pixels,
     open_console,
     page_attr,
     wait_page,
 )
-from tests.app.test_console_ros2 import CliTwin
-from tests.hardware.ros2_support import fresh_domain, spy
+from tests.hardware.ros2_support import TwinProcess, fresh_domain, spy
 from tests.net import free_port, require_private_network
 from tests.waits import wait_until
 
@@ -49,7 +43,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.realtime]
 def robot() -> Iterator[tuple[ConsoleApp, int]]:
     require_private_network()
     domain = fresh_domain()
-    twin = CliTwin("--scenario", "l_shape", "--domain", str(domain))
+    twin = TwinProcess("--scenario", "l_shape", "--domain", str(domain), cli=True).start()
     argv = ["console", "--lidar", "ros2", "--base", "ros2", "--ros2-domain", str(domain)]
     app = console_app(
         build_parser().parse_args([*argv, "--scenario", "l_shape", "--port", str(free_port())])
@@ -61,10 +55,6 @@ def robot() -> Iterator[tuple[ConsoleApp, int]]:
         app.stop()
         twin.terminate()
         twin.kill()
-
-
-def _near(rgb: np.ndarray, colour: np.ndarray, tol: int) -> int:
-    return int(np.all(np.abs(rgb - colour) <= tol, axis=-1).sum())
 
 
 def test_the_page_shows_the_twins_world_and_forward_drives_it(
@@ -96,13 +86,7 @@ def test_the_page_shows_the_twins_world_and_forward_drives_it(
 
         # The twin's world on the map: its laser points and the L in the costmap.
         time.sleep(1.5)  # the costmap texture decodes after it arrives
-        rgb = np.asarray(Image.open(io.BytesIO(map_png(page))).convert("RGB")).astype(np.int16)
-        inscribed = draw.costmap_lut()[Cost.INSCRIBED_INFLATED_OBSTACLE, :3]
-        counts = {
-            "inscribed cells": _near(rgb, inscribed, 40),
-            "laser points": _near(rgb, np.array(console_scene.COLOUR_SCAN), 40),
-            "robot footprint": _near(rgb, np.array(console_scene.COLOUR_ROBOT), 40),
-        }
+        counts = map_layer_pixels(page)
         assert min(counts.values()) >= 30, counts
         snap = app.latest()
         assert snap is not None and snap.scan is not None
