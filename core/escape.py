@@ -353,11 +353,13 @@ def pocket_mouth(
     right = near & (w <= -safe_distance_m)
     if (left & (u <= step_m)).any() or (right & (u <= step_m)).any():
         return None  # a wall reaches back to the robot: it is inside, or beside a wall
-    bins = np.arange(n_bins)
 
     def present(side: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """(n_bins,) True for every bin along the corridor that holds a cell of `side`."""
         k = np.floor(u[side] / step_m).astype(np.int64)
-        return np.isin(bins, k[(k >= 0) & (k < n_bins)])
+        hit = np.zeros(n_bins, dtype=np.bool_)
+        hit[k[(k >= 0) & (k < n_bins)]] = True
+        return hit
 
     both = present(left) & present(right)
     if not both[-1]:
