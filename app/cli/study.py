@@ -1,7 +1,7 @@
 """`semg study`: the operator study in simulation.
 
     semg study --worlds N --seed S [--conditions direct,ntbug1,ntbug2] [--scenarios FILE...]
-               [--jobs K] [--executor local|dask:ADDRESS] --out DIR [--json]
+               [--jobs K] [--executor local|dask:ADDRESS] --out DIR [--json] [--resume]
 
 N generated worlds (`app.study.worlds`), each run under every condition with the same
 simulator and operator seeds (`app.study.runner`), or, with --scenarios, the given scenario
@@ -11,19 +11,26 @@ then repeats each file N times with other operator seeds, default once). Writes 
 object), `success_vs_density.png`, `time_cdf.png`, `examples.png`. With --json one object on
 stdout: {"seed", "worlds", "wall_s", "conditions": {NAME: {...}}, "paired": {...}}; apart from
 wall_s it is the same for a seed whatever --jobs and --executor. A progress bar on stderr.
+
+Every finished world is kept in `DIR/checkpoint.jsonl` as it finishes (`app.study.checkpoint`);
+Ctrl-C or SIGTERM ends the study with one line and exit 130, and `--resume` runs only the worlds
+not kept, to the same outputs; the file is deleted once they are written.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import json
 import os
 import platform
 import shlex
+import signal
 import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import fields, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -32,10 +39,16 @@ from typing import IO, Any
 from app.config import load_config
 from app.errors import UserError
 from app.scenario import load_scenario
-from app.study import report
+from app.study import checkpoint, report
 from app.study.conditions import DEFAULT_CONDITIONS, parse_conditions
 from app.study.executor import Executor, Payload, run_all
-from app.study.runner import StudyTask, WorldRuns, default_emg_dir, load_assets
+from app.study.runner import (
+    StudyAssets,
+    StudyTask,
+    WorldRuns,
+    default_emg_dir,
+    load_assets,
+)
 from app.study.stats import condition_summary, extra_summary, paired_summary
 from app.study.worlds import WorldParams
 
@@ -87,6 +100,12 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         action="store_true",
         help="gestures arrive exactly after the reaction time (no classifier)",
     )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help=f"continue the interrupted study kept in OUT/{checkpoint.FILE_NAME} (its finished "
+        "worlds are not run again; without a checkpoint: a fresh start)",
+    )
     p.add_argument("--examples", type=int, default=8, help="worlds in examples.png (default 8)")
     p.add_argument(
         "--world-length",
@@ -102,9 +121,10 @@ class StudyProgress:
     """Runs done, elapsed and ETA on stderr: one updating line on a terminal, otherwise a line
     every few seconds and at the end."""
 
-    def __init__(self, total_runs: int, *, stream: IO[str] | None = None) -> None:
+    def __init__(self, total_runs: int, *, done: int = 0, stream: IO[str] | None = None) -> None:
         self.total = total_runs
-        self.done = 0
+        self.done = done
+        self._start = done
         self.stream = stream if stream is not None else sys.stderr
         self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self._t0 = time.perf_counter()
@@ -118,7 +138,8 @@ class StudyProgress:
         if not self._tty and not finished and now - self._last_print < 5.0:
             return
         self._last_print = now
-        eta = elapsed / self.done * (self.total - self.done) if self.done else 0.0
+        new = self.done - self._start
+        eta = elapsed / new * (self.total - self.done) if new else 0.0
         width = 28
         filled = round(width * self.done / self.total) if self.total else width
         line = (
@@ -201,15 +222,53 @@ def run(args: argparse.Namespace) -> int:
         f"seed {args.seed}, on {executor.describe()}",
         file=sys.stderr,
     )
-    progress = StudyProgress(len(tasks) * len(names))
+    settings = _settings(args, config, params, tasks, names, assets)
+    ckpt = out_dir / checkpoint.FILE_NAME
+    earlier = checkpoint.Resumed({}, 0.0, 0)
+    if ckpt.exists():
+        if not args.resume:
+            raise UserError(
+                f"{ckpt}: an interrupted study is kept here; add --resume to run the rest, or "
+                f"delete the file to start over"
+            )
+        earlier = checkpoint.load(ckpt, settings)
+    finished = {t.index: earlier.worlds[t.index] for t in tasks if t.index in earlier.worlds}
+    remaining = [t for t in tasks if t.index not in finished]
+    if finished:
+        print(
+            f"semg study: resuming: {len(finished)} of {len(tasks)} worlds finished before "
+            f"({earlier.wall_s:.0f} s), {len(remaining)} to run",
+            file=sys.stderr,
+        )
+    writer = checkpoint.Writer(ckpt, settings, append=ckpt.exists())
+    progress = StudyProgress(len(tasks) * len(names), done=len(finished) * len(names))
+
+    def record(task: StudyTask, result: WorldRuns) -> None:
+        writer.add(task.index, result)
+        finished[task.index] = result
+        progress.add(len(result.rows))
+
     t0 = time.perf_counter()
-    worlds = run_all(
-        tasks,
-        Payload(config, conditions, assets),
-        executor,
-        on_done=lambda w: progress.add(len(w.rows)),
-    )
-    wall_s = time.perf_counter() - t0
+    try:
+        with _stop_signals_interrupt():
+            run_all(remaining, Payload(config, conditions, assets), executor, on_done=record)
+    except BaseException as err:
+        writer.end_session(time.perf_counter() - t0)
+        writer.close()
+        if not finished:
+            ckpt.unlink(missing_ok=True)
+        if isinstance(err, KeyboardInterrupt):
+            kept = f"they are kept in {ckpt}" if finished else "nothing to keep"
+            raise UserError(
+                f"study: interrupted after {len(finished)} of {len(tasks)} worlds; {kept}: the "
+                f"same command with --resume runs the rest",
+                exit_code=130,
+            ) from None
+        raise
+    writer.end_session(time.perf_counter() - t0)
+    writer.close()
+    wall_s = earlier.wall_s + time.perf_counter() - t0
+    worlds = [finished[t.index] for t in tasks]
     summary = summarize(worlds, names, seed=args.seed, wall_s=wall_s)
     rows = [r for w in worlds for r in w.rows]
     extra = {c: extra_summary([r for r in rows if r["condition"] == c]) for c in names}
@@ -218,7 +277,8 @@ def run(args: argparse.Namespace) -> int:
         "",
         f"- date: {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')}; machine: "
         f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-        f"ran on {executor.describe()}; wall time {wall_s:.0f} s",
+        f"ran on {executor.describe()}; wall time {wall_s:.0f} s"
+        + (f" over {earlier.sessions + 1} sessions (resumed)" if earlier.sessions else ""),
         f"- {len(tasks)} {'scenario runs' if args.scenarios else 'generated worlds'}, seed "
         f"{args.seed}; l_safe {config.planner.safe_distance_m} m; operator: "
         + ", ".join(f"{k} {v}" for k, v in _operator_items(config.operator)),
@@ -233,12 +293,60 @@ def run(args: argparse.Namespace) -> int:
         report.pick_examples(worlds, count=args.examples), names, out_dir / "examples.png"
     )
     (out_dir / "study.json").write_text(json.dumps(summary, indent=1) + "\n")
+    ckpt.unlink()  # every output is written: nothing left to resume
     if args.json:
         print(json.dumps(summary))
     else:
         print(out_dir / "study.md")
         print(out_dir / "runs.csv")
     return 0
+
+
+def _settings(
+    args: argparse.Namespace,
+    config: Any,
+    params: WorldParams,
+    tasks: Sequence[StudyTask],
+    names: Sequence[str],
+    assets: StudyAssets,
+) -> dict[str, Any]:
+    """Everything a world's result depends on, as the checkpoint compares it."""
+    scenarios = [
+        [str(Path(f).resolve()), checkpoint.file_digest(Path(f))] for f in args.scenarios or ()
+    ]
+    files = [*assets.training_files, *assets.segment_files]
+    return {
+        "seed": args.seed,
+        "worlds": len(tasks),
+        "world_params": repr(params),
+        "scenarios": scenarios,
+        "conditions": list(names),
+        "config": checkpoint.text_digest(repr(config)),
+        "recordings": checkpoint.text_digest(
+            "\n".join(f"{f} {Path(f).stat().st_size}" for f in files)
+        ),
+        "code": checkpoint.source_digest(),
+    }
+
+
+@contextlib.contextmanager
+def _stop_signals_interrupt() -> Iterator[None]:
+    """SIGINT and SIGTERM raise KeyboardInterrupt meanwhile, so a study stopped by Ctrl-C or
+    `kill` ends the same way (the finished worlds kept, one line, exit 130), also when a shell
+    started it in the background (which would have it ignore SIGINT)."""
+
+    def interrupt(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield  # no handlers outside the main thread
+        return
+    previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def _operator_items(op: Any) -> list[tuple[str, Any]]:

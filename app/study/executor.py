@@ -7,15 +7,16 @@ and on a cluster. Results come back in task order.
 
 - `local`, jobs = 1: in this process.
 - `local`, jobs > 1: a process pool (spawn: nothing of this process leaks into a worker); the
-  payload travels with each task.
+  payload travels once to each worker, a task is only its StudyTask. Ctrl-C terminates the
+  workers at once (they ignore SIGINT themselves, so none prints a traceback).
 - `dask:ADDRESS`: an existing `dask.distributed` scheduler (tcp://host:port, or a Client's
   address); the payload is scattered to every worker once. Needs the optional extra `study`.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import multiprocessing
+import signal
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -78,41 +79,59 @@ def run_all(
     payload: Payload,
     executor: Executor,
     *,
-    on_done: Callable[[WorldRuns], None],
+    on_done: Callable[[StudyTask, WorldRuns], None],
 ) -> list[WorldRuns]:
-    """Every task; on_done(result) as each finishes (any order); returns them in task order."""
+    """Every task; on_done(task, result) as each finishes (any order); returns the results in
+    task order. An interrupt (KeyboardInterrupt) stops the workers at once; the tasks that
+    on_done saw are the ones finished."""
     if executor.kind == "dask":
-        results = _run_dask(tasks, payload, executor.address, on_done)
-    elif executor.jobs == 1 or len(tasks) <= 1:
+        return _run_dask(tasks, payload, executor.address, on_done)
+    if executor.jobs == 1 or len(tasks) <= 1:
         results = []
         for task in tasks:
             result = run_task(task, payload)
-            on_done(result)
+            on_done(task, result)
             results.append(result)
-    else:
-        results = _run_pool(tasks, payload, executor.jobs, on_done)
-    return results
+        return results
+    return _run_pool(tasks, payload, executor.jobs, on_done)
+
+
+_worker_payload: Payload | None = None
+
+
+def _start_worker(payload: Payload) -> None:
+    """A pool worker's start: the payload once (not with every task); Ctrl-C is the parent's
+    to handle (it terminates the pool), so a worker ignores it."""
+    global _worker_payload
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _worker_payload = payload
+
+
+def _run_in_worker(item: tuple[int, StudyTask]) -> tuple[int, WorldRuns]:
+    k, task = item
+    assert _worker_payload is not None
+    return k, run_task(task, _worker_payload)
 
 
 def _run_pool(
     tasks: Sequence[StudyTask],
     payload: Payload,
     jobs: int,
-    on_done: Callable[[WorldRuns], None],
+    on_done: Callable[[StudyTask, WorldRuns], None],
 ) -> list[WorldRuns]:
     ctx = multiprocessing.get_context("spawn")
     out: dict[int, WorldRuns] = {}
-    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        futures = {pool.submit(run_task, t, payload): k for k, t in enumerate(tasks)}
-        try:
-            for future in concurrent.futures.as_completed(futures):
-                result = future.result()
-                out[futures[future]] = result
-                on_done(result)
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+    pool = ctx.Pool(min(jobs, len(tasks)), initializer=_start_worker, initargs=(payload,))
+    try:
+        for k, result in pool.imap_unordered(_run_in_worker, enumerate(tasks)):
+            out[k] = result
+            on_done(tasks[k], result)
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
     return [out[k] for k in range(len(tasks))]
 
 
@@ -120,7 +139,7 @@ def _run_dask(
     tasks: Sequence[StudyTask],
     payload: Payload,
     address: str,
-    on_done: Callable[[WorldRuns], None],
+    on_done: Callable[[StudyTask, WorldRuns], None],
 ) -> list[WorldRuns]:
     try:
         from dask.distributed import Client, as_completed
@@ -139,8 +158,9 @@ def _run_dask(
         out: dict[int, WorldRuns] = {}
         for future in as_completed(futures, loop=client.loop):
             result = future.result()
-            out[index[future.key]] = result
-            on_done(result)
+            k = index[future.key]
+            out[k] = result
+            on_done(tasks[k], result)
         return [out[k] for k in range(len(tasks))]
     finally:
         client.close()
