@@ -24,11 +24,14 @@ variants give the same answers).
 7. `suite`: `suite_wall_s`, the suite (app.suite.run_suite) over the built-in scenarios, all
    four planner x variant combinations, figures included (quick: `open` only, named in the
    output); and `write_profile`, a cProfile (pstats) of one headless `l_shape` run.
-8. `hardware`: decoder throughput, scan-to-command latency and driver CPU against the
+8. `study`: the first worlds of the seed-0 operator study under the default conditions, run
+   in this process: realtime factor per core (simulated time / CPU time) and the wall time that
+   projects for the committed 1,000-world study on the cores a study uses.
+9. `hardware`: decoder throughput, scan-to-command latency and driver CPU against the
    emulators (also `python -m app.bench.hardware`).
-9. `network`: ROS 2 over DDS (`ros2`: /scan arrival -> /cmd_vel, CPU of the DDS path; loopback
-   only) and the EMG sources (`emg_sources`: the Cyton decoder's throughput, and the LSL path's
-   latency and CPU, measured only inside tests/netns.sh's private network namespace).
+10. `network`: ROS 2 over DDS (`ros2`: /scan arrival -> /cmd_vel, CPU of the DDS path; loopback
+    only) and the EMG sources (`emg_sources`: the Cyton decoder's throughput, and the LSL path's
+    latency and CPU, measured only inside tests/netns.sh's private network namespace).
 
 `run.run_bench` runs the sections in order into one dictionary (the `--json` object);
 `report.print_report` prints it as markdown tables; `stats` holds the summaries they share.

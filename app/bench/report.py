@@ -17,6 +17,8 @@ TARGETS = {
     "mpc_cvxpy_ratio": 10.0,
     "realtime_factor_l_shape": 100.0,
     "suite_wall_s": 60.0,
+    "study_realtime_factor_per_core": 250.0,
+    "study_projected_wall_s": 600.0,
     "stiffness_samples_per_s": 1e6,
     "classify_us_median": 500.0,
 }
@@ -92,6 +94,23 @@ def print_report(r: dict[str, Any]) -> None:
             f"| of which simulation, summed over the runs (s) | "
             f"{_fmt(r['suite_simulation_s'])} | | | |"
         )
+    if "study" in r:
+        st = r["study"]
+        rt_target = t["study_realtime_factor_per_core"]
+        rt_mark = _mark(st["realtime_factor_per_core"], rt_target, at_least=True)
+        print(
+            f"| study: realtime factor per core ({st['worlds']} world(s) of seed 0 x "
+            f"{len(st['conditions'])} conditions, this process) | "
+            f"{_fmt(st['realtime_factor_per_core'], '.0f')} x | | >= "
+            f"{rt_target:.0f} x | {rt_mark} |"
+        )
+        if "projected_wall_s" in st:
+            print(
+                f"| study: the committed {st['committed_worlds']:,}-world study, projected wall "
+                f"on {st['cores']} cores (s) | {_fmt(st['projected_wall_s'], '.0f')} | | < "
+                f"{t['study_projected_wall_s']:.0f} | "
+                f"{_mark(st['projected_wall_s'], t['study_projected_wall_s'])} |"
+            )
     if "stiffness_samples_per_s" in r:
         print(
             f"| stiffness (samples/s, vectorised) | {r['stiffness_samples_per_s'] / 1e6:.1f} M | "

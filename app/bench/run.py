@@ -19,6 +19,7 @@ from app.bench.scaling import bench_scaling
 from app.bench.simulator import bench_realtime, bench_simulator
 from app.bench.stages import bench_tick_breakdown
 from app.bench.stats import ratio
+from app.bench.study import bench_study
 from app.bench.suite import bench_suite
 from app.config import Config
 from app.scenario import builtin_scenarios
@@ -108,6 +109,10 @@ def run_bench(*, quick: bool, hardware: bool = True, progress: bool = True) -> d
     say("suite")
     suite = bench_suite(["open"] if quick else None)
     r.update(suite)
+    say("study")
+    r["study"] = bench_study(quick=quick)
+    r["study_realtime_factor_per_core"] = r["study"]["realtime_factor_per_core"]
+    r["study_projected_wall_s"] = r["study"].get("projected_wall_s")
     if hardware:
         say("hardware")
         with contextlib.redirect_stdout(sys.stderr):  # its table: stdout holds the report

@@ -7,6 +7,7 @@ line for the fit helper, and the report's own structure.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -26,6 +27,7 @@ from app.bench.mpc import CvxpyMpc, FreshOsqpMpc, _mpc_problems
 from app.bench.scaling import HORIZONS, RESOLUTIONS_M, WINDOWS_M
 from app.bench.stages import BEAMS
 from app.bench.stats import linear_fit
+from app.bench.study import COMMITTED_RUNS
 from app.cli import main
 from core.mpc import CondensedBuilder, MpcParams, MpcTracker
 from core.types import Twist2D
@@ -104,6 +106,33 @@ def test_quick_report_has_the_issue_keys_with_numbers() -> None:
     assert all(0 <= s["median"] <= total_median for s in stages.values()), stages
     assert r["suite_scenarios"] == ["open"] and r["suite_runs"] == 4
     assert 0 < r["suite_simulation_s"] < r["suite_wall_s"] * 4  # 4 runs, at most 4 in parallel
+
+
+@pytest.mark.realtime
+@pytest.mark.slow
+def test_quick_report_study_section_runs_the_committed_study_s_first_world() -> None:
+    """The bench's world is world 0 of the committed seed-0 study: with the recordings there
+    its runs end as the committed ones did; the projection is the committed runs' ticks
+    (time_s / 0.05 s + 1 each, counted here from runs.csv) over the measured factor."""
+    st = quick_report()["study"]
+    assert st["worlds"] == 1 and st["conditions"] == ["direct", "ntbug1", "ntbug2"]
+    with COMMITTED_RUNS.open(newline="") as fh:
+        committed = list(csv.DictReader(fh))
+    if st["error_model"]:
+        first = [r for r in committed if r["index"] == "0"]
+        got = [(r["condition"], r["outcome"], r["time_s"], r["gestures"]) for r in st["rows"]]
+        want = [
+            (r["condition"], r["outcome"], float(r["time_s"]), int(r["gestures"])) for r in first
+        ]
+        assert got == want
+    ticks = sum(round(float(r["time_s"]) / 0.05) + 1 for r in committed)
+    assert st["committed_simulated_s"] == pytest.approx(ticks * 0.05, rel=1e-9)
+    assert st["committed_worlds"] == len({r["index"] for r in committed})
+    run_ticks = sum(round(r["time_s"] / 0.05) + 1 for r in st["rows"])
+    assert st["simulated_s"] == pytest.approx(run_ticks * 0.05, rel=1e-9)
+    factor = st["simulated_s"] / st["cpu_s"]
+    assert st["realtime_factor_per_core"] == pytest.approx(factor, rel=1e-12)
+    assert st["projected_wall_s"] == pytest.approx(ticks * 0.05 / (factor * st["cores"]), rel=1e-9)
 
 
 @pytest.mark.realtime
