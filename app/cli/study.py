@@ -253,8 +253,9 @@ def run(args: argparse.Namespace) -> int:
         with _stop_signals_interrupt():
             run_all(remaining, Payload(config, conditions, assets), executor, on_done=record)
     except BaseException as err:
-        writer.end_session(time.perf_counter() - t0)
-        writer.close()
+        with contextlib.suppress(UserError, OSError):  # the first error is the one to report
+            writer.end_session(time.perf_counter() - t0)
+            writer.close()
         if not finished:
             ckpt.unlink(missing_ok=True)
         if isinstance(err, KeyboardInterrupt):

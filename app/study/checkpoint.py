@@ -174,7 +174,10 @@ class Writer:
         self.path = path
         if append:
             self._repair_torn_end()
-        self._fh: IO[str] = path.open("a" if append else "w", encoding="utf-8")
+        try:
+            self._fh: IO[str] = path.open("a" if append else "w", encoding="utf-8")
+        except OSError as err:
+            raise UserError(f"{path}: cannot write the checkpoint: {err.strerror}") from None
         if not append:
             self._write({"checkpoint": FORMAT, "settings": dict(settings)})
 
@@ -187,8 +190,11 @@ class Writer:
                 fh.truncate(cut)
 
     def _write(self, obj: Mapping[str, Any]) -> None:
-        self._fh.write(json.dumps(obj, allow_nan=True) + "\n")
-        self._fh.flush()
+        try:
+            self._fh.write(json.dumps(obj, allow_nan=True) + "\n")
+            self._fh.flush()
+        except OSError as err:
+            raise UserError(f"{self.path}: cannot write the checkpoint: {err.strerror}") from None
 
     def add(self, index: int, world: WorldRuns) -> None:
         self._write(world_to_json(index, world))
