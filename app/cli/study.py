@@ -324,7 +324,7 @@ def _settings(
         "conditions": list(names),
         "config": checkpoint.text_digest(repr(config)),
         "recordings": checkpoint.text_digest(
-            "\n".join(f"{f} {Path(f).stat().st_size}" for f in files)
+            "\n".join(f"{Path(f).resolve()} {Path(f).stat().st_size}" for f in files)
         ),
         "code": checkpoint.source_digest(),
     }
