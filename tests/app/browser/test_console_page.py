@@ -117,14 +117,17 @@ def test_page_connects_and_shows_pattern_stiffness_and_map(fresh: ConsoleApp, dr
     assert snap is not None
     sp = snap.stiffness_params
     wait_page(driver, "#semg-stiffness[data-rho]")
-    # the envelope (eq 3) rises over the first second after start: wait for the steady level
-    driver.wait_for_function(
-        "() => Number(document.getElementById('semg-stiffness').getAttribute('data-rho')) > 0.5",
+    # The envelope (eq 3) rises over the first second after start: wait for the steady level,
+    # and take the values of the frame that showed it (read at once: after "Reset robot" the
+    # next frame can already be the new backend's, whose envelope starts again from zero).
+    rho, zeta, v = driver.wait_for_function(
+        """() => {
+            const e = document.getElementById('semg-stiffness');
+            const values = ['data-rho', 'data-zeta', 'data-v'].map(a => Number(e.getAttribute(a)));
+            return values[0] > 0.5 ? values : null;
+        }""",
         timeout=60_000,
-    )
-    rho, zeta, v = driver.locator("#semg-stiffness").evaluate(  # one frame: read at once
-        "e => ['data-rho', 'data-zeta', 'data-v'].map(a => Number(e.getAttribute(a)))"
-    )
+    ).json_value()
     expected_rho = min(1.0, max(0.0, (zeta - sp.zeta_min) / (sp.zeta_max - sp.zeta_min)))
     assert rho == pytest.approx(expected_rho, abs=1e-5)
     assert v == pytest.approx(sp.v_min_mps + rho * (sp.v_max_mps - sp.v_min_mps), abs=1e-5)
