@@ -230,10 +230,14 @@ class StopSignals:
     even in a process started in the background by a shell (which ignores SIGINT for its
     background jobs) or by a parent that ignores it; the previous handlers come back on exit.
     Enter before announcing anything a parent may answer with a signal, so none comes too early.
-    Outside the main thread (no handlers possible) wait() blocks until KeyboardInterrupt."""
+    Outside the main thread (no handlers possible) wait() blocks until KeyboardInterrupt.
 
-    def __init__(self) -> None:
+    interrupt=True: a signal also raises KeyboardInterrupt in the main thread, for work that is
+    stopped where it is (a study between two ticks) rather than by a wait() that returns."""
+
+    def __init__(self, *, interrupt: bool = False) -> None:
         self._stop = threading.Event()
+        self._interrupt = interrupt
         self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> Self:
@@ -248,6 +252,8 @@ class StopSignals:
 
     def _on_signal(self, signum: int, _frame: object) -> None:
         self._stop.set()
+        if self._interrupt:
+            raise KeyboardInterrupt
 
     def wait(self, timeout_s: float | None = None) -> bool:
         """Block until a stop signal (True) or timeout_s (False; None: no timeout)."""

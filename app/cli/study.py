@@ -26,17 +26,15 @@ import json
 import os
 import platform
 import shlex
-import signal
 import sys
-import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import fields, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
 
-from app.config import load_config
+from app.config import Config, load_config
 from app.errors import UserError
 from app.scenario import load_scenario
 from app.study import checkpoint, report
@@ -51,6 +49,7 @@ from app.study.runner import (
 )
 from app.study.stats import condition_summary, extra_summary, paired_summary
 from app.study.worlds import WorldParams
+from hardware.emulation import StopSignals
 
 DEFAULT_WORLDS = 100
 
@@ -225,7 +224,8 @@ def run(args: argparse.Namespace) -> int:
     settings = _settings(args, config, params, tasks, names, assets)
     ckpt = out_dir / checkpoint.FILE_NAME
     earlier = checkpoint.Resumed({}, 0.0, 0)
-    if ckpt.exists():
+    resuming = ckpt.exists()
+    if resuming:
         if not args.resume:
             raise UserError(
                 f"{ckpt}: an interrupted study is kept here; add --resume to run the rest, or "
@@ -240,7 +240,7 @@ def run(args: argparse.Namespace) -> int:
             f"({earlier.wall_s:.0f} s), {len(remaining)} to run",
             file=sys.stderr,
         )
-    writer = checkpoint.Writer(ckpt, settings, append=ckpt.exists())
+    writer = checkpoint.Writer(ckpt, settings, append=resuming)
     progress = StudyProgress(len(tasks) * len(names), done=len(finished) * len(names))
 
     def record(task: StudyTask, result: WorldRuns) -> None:
@@ -250,12 +250,13 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     try:
-        with _stop_signals_interrupt():
+        # SIGINT and SIGTERM raise KeyboardInterrupt here (also in a study a shell started in
+        # the background, which would ignore SIGINT): either ends as below
+        with StopSignals(interrupt=True):
             run_all(remaining, Payload(config, conditions, assets), executor, on_done=record)
     except BaseException as err:
-        with contextlib.suppress(UserError, OSError):  # the first error is the one to report
+        with contextlib.suppress(UserError):  # the first error is the one to report
             writer.end_session(time.perf_counter() - t0)
-            writer.close()
         if not finished:
             ckpt.unlink(missing_ok=True)
         if isinstance(err, KeyboardInterrupt):
@@ -266,9 +267,9 @@ def run(args: argparse.Namespace) -> int:
                 exit_code=130,
             ) from None
         raise
-    writer.end_session(time.perf_counter() - t0)
-    writer.close()
-    wall_s = earlier.wall_s + time.perf_counter() - t0
+    session_s = time.perf_counter() - t0
+    writer.end_session(session_s)
+    wall_s = earlier.wall_s + session_s
     worlds = [finished[t.index] for t in tasks]
     summary = summarize(worlds, names, seed=args.seed, wall_s=wall_s)
     rows = [r for w in worlds for r in w.rows]
@@ -305,7 +306,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _settings(
     args: argparse.Namespace,
-    config: Any,
+    config: Config,
     params: WorldParams,
     tasks: Sequence[StudyTask],
     names: Sequence[str],
@@ -328,26 +329,6 @@ def _settings(
         ),
         "code": checkpoint.source_digest(),
     }
-
-
-@contextlib.contextmanager
-def _stop_signals_interrupt() -> Iterator[None]:
-    """SIGINT and SIGTERM raise KeyboardInterrupt meanwhile, so a study stopped by Ctrl-C or
-    `kill` ends the same way (the finished worlds kept, one line, exit 130), also when a shell
-    started it in the background (which would have it ignore SIGINT)."""
-
-    def interrupt(_signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt
-
-    if threading.current_thread() is not threading.main_thread():
-        yield  # no handlers outside the main thread
-        return
-    previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 def _operator_items(op: Any) -> list[tuple[str, Any]]:

@@ -128,7 +128,11 @@ def load(path: Path, settings: Mapping[str, Any]) -> Resumed:
     (UserError otherwise: one line, what differs and what to do)."""
     lines = list(_lines(path))
     header = lines[0][1] if lines else None
-    if header is None or header.get("checkpoint") != FORMAT or "settings" not in header:
+    if (
+        header is None
+        or header.get("checkpoint") != FORMAT
+        or not isinstance(header.get("settings"), dict)
+    ):
         raise UserError(
             f"{path}:1: not a study checkpoint (expected a header line "
             f'{{"checkpoint": {FORMAT}, "settings": ...}}); delete the file to start over'
@@ -168,7 +172,8 @@ def load(path: Path, settings: Mapping[str, Any]) -> Resumed:
 
 
 class Writer:
-    """Appends to a checkpoint: the header when the file is new, then a line per world."""
+    """Appends to a checkpoint: the header when the file is new, then a line per world, and
+    `end_session` (which closes it) last."""
 
     def __init__(self, path: Path, settings: Mapping[str, Any], *, append: bool) -> None:
         self.path = path
@@ -200,7 +205,12 @@ class Writer:
         self._write(world_to_json(index, world))
 
     def end_session(self, wall_s: float) -> None:
-        self._write({"session_wall_s": wall_s})
+        """The session's wall time as the last line; the file is closed (also when that write
+        fails: the UserError still comes)."""
+        try:
+            self._write({"session_wall_s": wall_s})
+        finally:
+            self.close()
 
     def close(self) -> None:
         self._fh.close()
