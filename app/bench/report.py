@@ -99,8 +99,13 @@ def print_report(r: dict[str, Any]) -> None:
         rt_target = t["study_realtime_factor_per_core"]
         rt_mark = _mark(st["realtime_factor_per_core"], rt_target, at_least=True)
         print(
-            f"| study: realtime factor per core ({st['worlds']} world(s) of seed 0 x "
-            f"{len(st['conditions'])} conditions, this process) | "
+            f"| study: speed of simulating ({st['worlds']} world(s) of seed 0 x "
+            f"{len(st['conditions'])} conditions, this process; simulated s of the runs run "
+            f"per CPU s) | {_fmt(st['simulation_speed'], '.0f')} x | | | |"
+        )
+        print(
+            f"| study: realtime factor per core (all rows' simulated s per CPU s, at that speed "
+            f"on the committed study's shared runs) | "
             f"{_fmt(st['realtime_factor_per_core'], '.0f')} x | | >= "
             f"{rt_target:.0f} x | {rt_mark} |"
         )

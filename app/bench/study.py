@@ -3,10 +3,17 @@ study worker runs them; realtime factor per core and the wall time that projects
 committed 1,000-world study on this machine.
 
 A run of t_s simulated seconds is t_s / period + 1 ticks (it ends on the tick that decides it),
-so its simulated time is counted as (ticks x period). The realtime factor per core is the
-worlds' simulated time over this process's CPU time for them (world generation, the solvability
-check and the operator's field included); the projection divides the committed study's simulated
-time (static/study/runs.csv) by that factor times the cores a study uses (`--jobs` default).
+so its simulated time is counted as (ticks x period). Conditions that differ only in the leave
+rule share one run while their planners agree (app.study.tandem): a world's rows then cost
+fewer runs than there are conditions, and how many depends on the world (in the first worlds
+NT-Bug1 and NT-Bug2 agree throughout; in the committed study 787 of 1,000 do). So the bench
+measures the speed of simulating - the simulated time of the runs it ran (`run_s`) over this
+process's CPU time (world generation, the solvability check and the operator's field included)
+- and applies it to the committed study's mix (static/study/runs.csv): the runs that study had
+to simulate (a row equal, but for its condition and avoiding_s, to the row of an earlier
+condition it shares with was that condition's run) take committed run_s / that speed of CPU;
+the projection divides that by the cores a study uses (`--jobs` default), and the realtime
+factor per core is all the committed rows' simulated time over that CPU time.
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from app.config import Config
-from app.study.conditions import DEFAULT_CONDITIONS, parse_conditions
+from app.study.conditions import DEFAULT_CONDITIONS, parse_condition, parse_conditions
 from app.study.executor import Executor
 from app.study.runner import (
     StudyAssets,
@@ -28,6 +35,7 @@ from app.study.runner import (
     run_world,
     with_operator,
 )
+from app.study.tandem import shares
 from app.study.worlds import WorldParams
 
 COMMITTED_RUNS = Path(__file__).resolve().parents[2] / "static" / "study" / "runs.csv"
@@ -39,12 +47,30 @@ def simulated_s(time_s: float, period_s: float) -> float:
     return (math.floor(time_s / period_s + 1e-9) + 1) * period_s
 
 
-def committed_simulated_s(period_s: float, path: Path = COMMITTED_RUNS) -> tuple[int, float]:
-    """(worlds, simulated seconds) of the committed study's runs."""
+_LABELS = ("condition", "avoiding_s")  # what may differ between a shared run's rows
+
+
+def committed_simulated_s(period_s: float, path: Path = COMMITTED_RUNS) -> tuple[int, float, float]:
+    """(worlds, simulated seconds of all rows, of the runs simulated) of the committed study."""
     with path.open(newline="") as fh:
         rows = list(csv.DictReader(fh))
-    worlds = len({r["index"] for r in rows})
-    return worlds, sum(simulated_s(float(r["time_s"]), period_s) for r in rows)
+    config = Config()
+    by_world: dict[str, list[dict[str, str]]] = {}
+    for r in rows:
+        by_world.setdefault(r["index"], []).append(r)
+    total = run = 0.0
+    for world_rows in by_world.values():
+        for k, r in enumerate(world_rows):
+            t = simulated_s(float(r["time_s"]), period_s)
+            total += t
+            b = parse_condition(r["condition"])
+            if not any(
+                shares(parse_condition(a["condition"]), b, config)
+                and all(a[key] == r[key] for key in r if key not in _LABELS)
+                for a in world_rows[:k]
+            ):
+                run += t
+    return len(by_world), total, run
 
 
 def bench_study(*, quick: bool, emg_dir: Path | None = None) -> dict[str, Any]:
@@ -59,7 +85,7 @@ def bench_study(*, quick: bool, emg_dir: Path | None = None) -> dict[str, Any]:
     period = cfg.loop.period_s
     n_worlds = 1 if quick else 3
     rows: list[dict[str, Any]] = []
-    cpu_s = wall_s = 0.0
+    cpu_s = wall_s = run_s = 0.0
     for index in range(n_worlds):
         task = StudyTask(
             STUDY_SEED, index, WorldParams(safe_distance_m=cfg.planner.safe_distance_m)
@@ -72,8 +98,13 @@ def bench_study(*, quick: bool, emg_dir: Path | None = None) -> dict[str, Any]:
             {k: r[k] for k in ("index", "condition", "outcome", "time_s", "gestures")}
             for r in result.rows
         ]
+        run_s += sum(
+            simulated_s(r["time_s"], period)
+            for r in result.rows
+            if r["condition"] not in result.shared
+        )
     sim_s = sum(simulated_s(r["time_s"], period) for r in rows)
-    factor = sim_s / cpu_s if cpu_s > 0 else math.inf
+    speed = run_s / cpu_s if cpu_s > 0 else math.inf
     cores = Executor.parse("local", None).jobs
     out: dict[str, Any] = {
         "worlds": n_worlds,
@@ -81,15 +112,20 @@ def bench_study(*, quick: bool, emg_dir: Path | None = None) -> dict[str, Any]:
         "error_model": error_model,
         "rows": rows,
         "simulated_s": sim_s,
+        "run_s": run_s,
         "cpu_s": cpu_s,
         "wall_s": wall_s,
-        "ticks_per_cpu_s": sim_s / period / cpu_s if cpu_s > 0 else math.inf,
-        "realtime_factor_per_core": factor,
+        "ticks_per_cpu_s": run_s / period / cpu_s if cpu_s > 0 else math.inf,
+        "simulation_speed": speed,
+        "realtime_factor_per_core": sim_s / cpu_s if cpu_s > 0 else math.inf,
         "cores": cores,
     }
     if COMMITTED_RUNS.exists():
-        worlds, committed_sim = committed_simulated_s(period)
+        worlds, committed_sim, committed_run = committed_simulated_s(period)
+        committed_cpu_s = committed_run / speed
         out["committed_worlds"] = worlds
         out["committed_simulated_s"] = committed_sim
-        out["projected_wall_s"] = committed_sim / (factor * cores)
+        out["committed_run_s"] = committed_run
+        out["realtime_factor_per_core"] = committed_sim / committed_cpu_s
+        out["projected_wall_s"] = committed_cpu_s / cores
     return out

@@ -30,9 +30,11 @@ from app.loop import ControlLoop, GestureSourceMode, SetGestureSource
 from app.scenario import Scenario
 from app.simrig import build_sim_rig
 from app.study.conditions import Condition, apply_condition
+from app.study.tandem import Tandem, shares
 from app.study.worlds import StudyWorld, Unsolvable, WorldParams, generate_world, solve_world
 from core.command import Command
 from core.gestures import FeatureParams, LdaModel, features, windows
+from core.ntbug import NTBug
 from core.paths import GoalField
 from core.safety import StopReason
 from hardware.sim.operator import OperatorParams, RecordedSegment, SimOperator
@@ -134,7 +136,9 @@ class StudyTask:
 @dataclass(frozen=True, eq=False)
 class WorldRuns:
     """One task's results: the world's summary, a row per condition, and (for figures) each
-    run's path (n, 2) every PATH_KEEP_EVERY ticks."""
+    run's path (n, 2) every PATH_KEEP_EVERY ticks. shared: condition -> the condition whose run
+    its row is (app.study.tandem), for the conditions that were not run on their own; how the
+    rows were computed, not a result (a checkpoint does not keep it)."""
 
     world: dict[str, Any]
     rows: tuple[dict[str, Any], ...]
@@ -142,6 +146,7 @@ class WorldRuns:
     polygons: tuple[NDArray[np.float64], ...]
     optimal_path: NDArray[np.float64] | None
     goal: tuple[float, float, float]
+    shared: Mapping[str, str] = field(default_factory=dict)
 
 
 def _derived_seed(seed: int, index: int, stream: int) -> int:
@@ -180,11 +185,14 @@ class _RunTrace:
 @dataclass(frozen=True, eq=False)
 class RunOutcome:
     """One run: its row (the metrics of runs.csv), its path (n, 2) every PATH_KEEP_EVERY ticks,
-    and the operator (its stats, and with the error model its arm's segment log)."""
+    and the operator (its stats, and with the error model its arm's segment log). shared_with:
+    the rows of the conditions whose planners agreed with this run's at every tick
+    (app.study.tandem): their runs are this one, bit for bit, but for their own avoiding_s."""
 
     row: dict[str, Any]
     path: NDArray[np.float64]
     operator: SimOperator
+    shared_with: Mapping[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def run_condition(
@@ -198,10 +206,13 @@ def run_condition(
     field_: GoalField,
     optimal_m: float | None,
     ticks: list[tuple[float, float, float, Command]] | None = None,
+    followers: Sequence[Condition] = (),
 ) -> RunOutcome:
     """One run; optimal_m: the shortest l_safe path to the goal's centre (None: unknown).
     ticks, when given, receives (t_s, x_m, y_m, command) of every tick (the true
-    position before the tick and the command the loop held after it)."""
+    position before the tick and the command the loop held after it). followers: conditions
+    that `app.study.tandem.shares` this one; their planners step beside this run's, and the
+    ones that agree to the end are named in the outcome's shared_with."""
     task = scenario.task
     assert task is not None
     cfg = condition.config(config)
@@ -220,10 +231,19 @@ def run_condition(
     loop = ControlLoop(cfg, emg=rig.emg, gestures=[operator], scans=rig.scans, base=rig.base)
     loop.post(SetGestureSource(GestureSourceMode.CLASSIFIER))
     apply_condition(loop, condition)
+    tandem: Tandem | None = None
+    if followers:
+        if not all(shares(condition, f, config) for f in followers):
+            raise ValueError(f"{condition.name}: followers that do not share its run")
+        tandem = Tandem(
+            loop.planner, [(f.name, NTBug(f.config(config).planner)) for f in followers]
+        )
+        loop.planner = tandem
     changing = any(o.is_moving or o.appear_s > 0.0 for o in scenario.obstacles)
     period = cfg.loop.period_s
     n_ticks = math.floor(task.time_limit_s / period + 1e-9) + 1
     trace = _RunTrace()
+    follower_avoid: dict[str, int] = {}  # a follower's avoid_ticks (its pattern is its own)
     shown = Command.STOP
     prev = rig.true_pose()
     outcome, t_end = "timeout", (n_ticks - 1) * period
@@ -247,6 +267,9 @@ def run_condition(
             trace.safety_ticks += 1
         if int(rec.pattern) != 0:
             trace.avoid_ticks += 1
+        if tandem is not None:
+            for name, pattern in tandem.patterns():
+                follower_avoid[name] = follower_avoid.get(name, 0) + (int(pattern) != 0)
         if rec.stop_reasons & StopReason.BOXED_IN:
             trace.boxed_in += 1
         if rig.sim.min_clearance_m < 0.0:
@@ -279,7 +302,11 @@ def run_condition(
         ),
         "reaction_s_mean": float(np.mean(stats.reaction_s)) if stats.reaction_s else None,
     }
-    return RunOutcome(row, np.array(trace.points, dtype=np.float64), operator)
+    shared = {
+        name: {**row, "condition": name, "avoiding_s": round(follower_avoid[name] * period, 6)}
+        for name in (tandem.agreeing if tandem is not None else ())
+    }
+    return RunOutcome(row, np.array(trace.points, dtype=np.float64), operator, shared)
 
 
 def _ratio(path_m: float, optimal_m: float | None, goal_radius_m: float) -> float | None:
@@ -300,8 +327,11 @@ def run_world(
     config: Config,
     conditions: Sequence[Condition],
     assets: StudyAssets,
+    share: bool = True,
 ) -> WorldRuns:
-    """Every condition on one world, same simulator and operator seeds."""
+    """Every condition on one world, same simulator and operator seeds. share: conditions
+    that differ only in the leave rule run as one while their planners agree
+    (app.study.tandem); the rows are the same with share=False, which runs each alone."""
     if task.scenario is None:
         world: StudyWorld = generate_world(task.seed, task.index, task.world_params)
         scenario = world.scenario()
@@ -342,9 +372,16 @@ def run_world(
     base = _with_scenario_planner(config, scenario)
     field_ = operator_field(scenario, base, 0.0)
     sim_seed = _derived_seed(task.seed, task.index, _SIM_STREAM)
-    rows = []
-    paths = {}
+    runs: dict[str, tuple[dict[str, Any], NDArray[np.float64]]] = {}
+    shared: dict[str, str] = {}
     for condition in conditions:
+        if condition.name in runs:
+            continue
+        followers = (
+            [c for c in conditions if c.name not in runs and shares(condition, c, base)]
+            if share
+            else []
+        )
         run = run_condition(
             scenario,
             config=base,
@@ -354,12 +391,17 @@ def run_world(
             operator_seed=(task.seed, task.index, _OPERATOR_STREAM),
             field_=field_,
             optimal_m=optimal,
+            followers=[c for c in followers if c is not condition],
         )
-        rows.append({"index": task.index, **summary, **run.row})
-        paths[condition.name] = run.path
+        runs[condition.name] = (run.row, run.path)
+        for name, row in run.shared_with.items():
+            runs[name] = (row, run.path)
+            shared[name] = condition.name
+    rows = [{"index": task.index, **summary, **runs[c.name][0]} for c in conditions]
+    paths = {c.name: runs[c.name][1] for c in conditions}
     assert scenario.task is not None
     goal = (*scenario.task.goal_xy_m, scenario.task.goal_radius_m)
-    return WorldRuns(summary, tuple(rows), paths, polygons, optimal_path, goal)
+    return WorldRuns(summary, tuple(rows), paths, polygons, optimal_path, goal, shared)
 
 
 def _with_scenario_planner(config: Config, scenario: Scenario) -> Config:

@@ -112,8 +112,10 @@ def test_quick_report_has_the_issue_keys_with_numbers() -> None:
 @pytest.mark.slow
 def test_quick_report_study_section_runs_the_committed_study_s_first_world() -> None:
     """The bench's world is world 0 of the committed seed-0 study: with the recordings there
-    its runs end as the committed ones did; the projection is the committed runs' ticks
-    (time_s / 0.05 s + 1 each, counted here from runs.csv) over the measured factor."""
+    its runs end as the committed ones did. The projection is recomputed from runs.csv: every
+    row's ticks (time_s / 0.05 s + 1), and those of the runs the study simulated - an ntbug2
+    row equal to its world's ntbug1 row but for the condition and avoiding_s was ntbug1's run -
+    at the measured speed of simulating."""
     st = quick_report()["study"]
     assert st["worlds"] == 1 and st["conditions"] == ["direct", "ntbug1", "ntbug2"]
     with COMMITTED_RUNS.open(newline="") as fh:
@@ -125,14 +127,32 @@ def test_quick_report_study_section_runs_the_committed_study_s_first_world() -> 
             (r["condition"], r["outcome"], float(r["time_s"]), int(r["gestures"])) for r in first
         ]
         assert got == want
+        # world 0: NT-Bug2's planner agrees with NT-Bug1's throughout, so two runs are run
+        assert st["run_s"] == pytest.approx(
+            sum(0.05 * (round(float(r["time_s"]) / 0.05) + 1) for r in first[:2]), rel=1e-9
+        )
     ticks = sum(round(float(r["time_s"]) / 0.05) + 1 for r in committed)
+    ntbug1 = {r["index"]: r for r in committed if r["condition"] == "ntbug1"}
+    same = [
+        r
+        for r in committed
+        if r["condition"] == "ntbug2"
+        and all(
+            v == ntbug1[r["index"]][k] for k, v in r.items() if k not in ("condition", "avoiding_s")
+        )
+    ]
+    run_ticks_committed = ticks - sum(round(float(r["time_s"]) / 0.05) + 1 for r in same)
+    assert 700 < len(same) < 900  # 787 in the committed study
     assert st["committed_simulated_s"] == pytest.approx(ticks * 0.05, rel=1e-9)
+    assert st["committed_run_s"] == pytest.approx(run_ticks_committed * 0.05, rel=1e-9)
     assert st["committed_worlds"] == len({r["index"] for r in committed})
     run_ticks = sum(round(r["time_s"] / 0.05) + 1 for r in st["rows"])
     assert st["simulated_s"] == pytest.approx(run_ticks * 0.05, rel=1e-9)
-    factor = st["simulated_s"] / st["cpu_s"]
-    assert st["realtime_factor_per_core"] == pytest.approx(factor, rel=1e-12)
-    assert st["projected_wall_s"] == pytest.approx(ticks * 0.05 / (factor * st["cores"]), rel=1e-9)
+    speed = st["run_s"] / st["cpu_s"]
+    assert st["simulation_speed"] == pytest.approx(speed, rel=1e-12)
+    cpu_s = run_ticks_committed * 0.05 / speed
+    assert st["projected_wall_s"] == pytest.approx(cpu_s / st["cores"], rel=1e-9)
+    assert st["realtime_factor_per_core"] == pytest.approx(ticks * 0.05 / cpu_s, rel=1e-9)
 
 
 @pytest.mark.realtime
