@@ -28,6 +28,7 @@ from app.config import Config
 from app.study.conditions import DEFAULT_CONDITIONS, parse_condition, parse_conditions
 from app.study.executor import Executor
 from app.study.runner import (
+    SHARED_RUN_OWN_FIELDS,
     StudyAssets,
     StudyTask,
     default_emg_dir,
@@ -47,9 +48,6 @@ def simulated_s(time_s: float, period_s: float) -> float:
     return (math.floor(time_s / period_s + 1e-9) + 1) * period_s
 
 
-_LABELS = ("condition", "avoiding_s")  # what may differ between a shared run's rows
-
-
 def committed_simulated_s(period_s: float, path: Path = COMMITTED_RUNS) -> tuple[int, float, float]:
     """(worlds, simulated seconds of all rows, of the runs simulated) of the committed study."""
     with path.open(newline="") as fh:
@@ -66,7 +64,7 @@ def committed_simulated_s(period_s: float, path: Path = COMMITTED_RUNS) -> tuple
             b = parse_condition(r["condition"])
             if not any(
                 shares(parse_condition(a["condition"]), b, config)
-                and all(a[key] == r[key] for key in r if key not in _LABELS)
+                and all(a[key] == r[key] for key in r if key not in SHARED_RUN_OWN_FIELDS)
                 for a in world_rows[:k]
             ):
                 run += t
@@ -117,15 +115,16 @@ def bench_study(*, quick: bool, emg_dir: Path | None = None) -> dict[str, Any]:
         "wall_s": wall_s,
         "ticks_per_cpu_s": run_s / period / cpu_s if cpu_s > 0 else math.inf,
         "simulation_speed": speed,
-        "realtime_factor_per_core": sim_s / cpu_s if cpu_s > 0 else math.inf,
         "cores": cores,
     }
-    if COMMITTED_RUNS.exists():
-        worlds, committed_sim, committed_run = committed_simulated_s(period)
-        committed_cpu_s = committed_run / speed
-        out["committed_worlds"] = worlds
-        out["committed_simulated_s"] = committed_sim
-        out["committed_run_s"] = committed_run
-        out["realtime_factor_per_core"] = committed_sim / committed_cpu_s
-        out["projected_wall_s"] = committed_cpu_s / cores
+    if not COMMITTED_RUNS.exists():  # no study to project: these worlds' own mix
+        out["realtime_factor_per_core"] = sim_s / cpu_s if cpu_s > 0 else math.inf
+        return out
+    worlds, committed_sim, committed_run = committed_simulated_s(period)
+    committed_cpu_s = committed_run / speed
+    out["committed_worlds"] = worlds
+    out["committed_simulated_s"] = committed_sim
+    out["committed_run_s"] = committed_run
+    out["realtime_factor_per_core"] = committed_sim / committed_cpu_s
+    out["projected_wall_s"] = committed_cpu_s / cores
     return out

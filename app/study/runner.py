@@ -55,6 +55,8 @@ _SAFETY_CUTS = (
     | StopReason.INVALID_COMMAND
 )
 PATH_KEEP_EVERY = 10  # ticks between the path points kept for figures
+# the fields in which a shared run's rows differ (app.study.tandem): each follower's are its own
+SHARED_RUN_OWN_FIELDS = ("condition", "avoiding_s")
 
 
 def default_emg_dir() -> Path:
@@ -302,10 +304,11 @@ def run_condition(
         ),
         "reaction_s_mean": float(np.mean(stats.reaction_s)) if stats.reaction_s else None,
     }
-    shared = {
-        name: {**row, "condition": name, "avoiding_s": round(follower_avoid[name] * period, 6)}
-        for name in (tandem.agreeing if tandem is not None else ())
-    }
+    shared = {}
+    for name in tandem.agreeing if tandem is not None else ():
+        own = {"condition": name, "avoiding_s": round(follower_avoid[name] * period, 6)}
+        assert tuple(own) == SHARED_RUN_OWN_FIELDS
+        shared[name] = {**row, **own}
     return RunOutcome(row, np.array(trace.points, dtype=np.float64), operator, shared)
 
 
