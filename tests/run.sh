@@ -2,7 +2,9 @@
 # Installs everything the test suite needs on a fresh Debian machine and runs it:
 # a venv with the project and its test extras, Debian's chromium for the browser tests (when
 # missing), then ruff, mypy and pytest. pytest runs in a private network namespace
-# (tests/netns.sh) so that DDS and LSL discovery, which multicast, never leave this machine.
+# (tests/netns.sh) so that DDS and LSL discovery, which multicast, never leave this machine,
+# on one pytest-xdist worker per core; the realtime tests all go to one of them, one after
+# another (tests/conftest.py).
 # Exits non-zero if anything fails or no test ran.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,7 +29,7 @@ echo "== mypy"
 .venv/bin/mypy
 echo "== pytest (in a private network namespace: only lo, multicast routed to it)"
 set +e
-bash tests/netns.sh .venv/bin/python -m pytest -q -p no:cacheprovider "$@"
+bash tests/netns.sh .venv/bin/python -m pytest -q -p no:cacheprovider -n auto --dist loadgroup "$@"
 rc=$?
 set -e
 if [ "$rc" = "5" ]; then
